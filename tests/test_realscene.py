@@ -96,3 +96,55 @@ def test_real_cli_prints_and_writes_json(tmp_path: Path, capsys: pytest.CaptureF
     assert "dipd eval --real" in out and "strongest SIFT" in out
     rep = json.loads((tmp_path / "real.json").read_text())
     assert rep["objects"] == ["patch"] and rep["methods"][0]["name"] == "configured"
+
+
+def _selection_ideas():  # tools/ is not a package: load the tool by its path
+    import importlib.util
+    path = Path(__file__).resolve().parents[1] / "tools" / "selection_ideas.py"
+    spec = importlib.util.spec_from_file_location("selection_ideas", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+IDEAS_TOOL = _selection_ideas()
+
+
+@pytest.mark.parametrize("idea", IDEAS_TOOL.IDEAS)
+def test_each_measured_idea_still_finds_a_lone_object(idea: str) -> None:
+    """docs/eval.md quotes these ideas' figures: the tool that reruns them must keep working,
+    and on a flat photo with one object every idea must pick that object."""
+    from dipd.geometry import area_of_interest
+
+    scene = flat_scene()
+    cases, _, _ = rs.build_cases([scene], {"patch": rs.load_objects()["patch"]},
+                                 distances=(4.0,), angles=(3.0,))
+    case = cases[0]
+    aoi = area_of_interest(scene.elbow, scene.wrist, frame_size=(400, 300),
+                           shape="perpendicular")
+    assert case.image is not None
+    target = IDEAS_TOOL.IdeaFinder(Config().objects, idea).find(case.image, aoi)
+    assert target is not None and rs.is_hit(case, target.point)
+
+
+def test_finder_for_replaces_the_variants_finder(monkeypatch: pytest.MonkeyPatch,
+                                                 tmp_path: Path) -> None:
+    """The hook the ideas tool measures through: a finder that never finds declines every case."""
+    import cv2
+
+    from dipd.perception.objects import ObjectFinder
+
+    class Never(ObjectFinder):
+        def find(self, *a: object, **k: object) -> None:
+            return None
+
+    photo = np.random.default_rng(1).integers(0, 255, (300, 400, 3), dtype=np.uint8)
+    cv2.imwrite(str(tmp_path / "p.jpg"), photo)
+    arm = rs.RealArm("p.jpg", "right", (50, 150), (80, 150))
+    rep = rs.run_real_eval(Config(), tmp_path, arms=(arm,), kinds=("patch",), mirror=False,
+                           variants=[("configured", lambda c: c)], progress=False,
+                           finder_for=lambda name, c: Never(c.objects))
+    m = rep["methods"][0]
+    assert rep["cases"] > 0 and m["hit"]["n"] == 0
+    assert m["placed_declined"]["n"] == rep["cases"] and m["empty_declined"]["n"] == 1

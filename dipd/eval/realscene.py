@@ -33,6 +33,7 @@ from dipd.eval.dataset import _HeldPose
 from dipd.geometry import ARM_LANDMARKS
 from dipd.perception.blazepose import Roi
 from dipd.perception.dip import DipPipeline
+from dipd.perception.objects import ObjectFinder
 from dipd.perception.pose import NUM_BODY_LANDMARKS, BlazePose, Pose
 from dipd.sources.files import read_image
 
@@ -319,8 +320,14 @@ def run_real_eval(cfg: Config, photos: Path = DEFAULT_PHOTOS, *,
                   objects_dir: Path = OBJECTS_DIR, model_pose: bool = False, mirror: bool = True,
                   arms: tuple[RealArm, ...] | None = None, kinds: tuple[str, ...] | None = None,
                   variants: list[Variant] | None = None, seed: int = SEED,
-                  progress: bool = True) -> dict[str, Any]:
-    """Every variant on every composite; returns the JSON-ready report (docs/eval.md)."""
+                  progress: bool = True,
+                  finder_for: Callable[[str, Config], ObjectFinder] | None = None,
+                  ) -> dict[str, Any]:
+    """Every variant on every composite; returns the JSON-ready report (docs/eval.md).
+
+    ``finder_for(name, cfg)``: the object finder of the variant called ``name`` in place of
+    dipd's own (tools/selection_ideas.py measures its ideas through it).
+    """
     t_start = time.perf_counter()
     objects = load_objects(objects_dir)
     if kinds:
@@ -335,6 +342,9 @@ def run_real_eval(cfg: Config, photos: Path = DEFAULT_PHOTOS, *,
     variants = variants or default_variants()
     held = _HeldPose()
     pipes = [(name, DipPipeline(make(cfg), pose=held)) for name, make in variants]  # type: ignore[arg-type]
+    if finder_for is not None:
+        for name, pipe in pipes:
+            pipe.objects = finder_for(name, pipe.cfg)
     per: dict[str, list[dict[str, Any]]] = {name: [] for name, _ in pipes}
     object_ms: dict[str, list[float]] = {name: [] for name, _ in pipes}
     for case in tqdm(cases, desc="dipd eval --real", unit="case", disable=not progress,

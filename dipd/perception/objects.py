@@ -357,37 +357,54 @@ class ObjectFinder:
         self, crop: np.ndarray, colour: np.ndarray, region: SearchRegion, aoi: AreaOfInterest,
         w: int, h: int,
     ) -> Target | None:
-        cfg = self.cfg
-        kp = self.keypoints(crop, region)
+        kp = self.pointed_keypoints(crop, region, aoi)
         if not len(kp.response):
             return None
-        forearm = float(np.hypot(*(aoi.wrist - aoi.elbow)))
-        if cfg.candidates == "clusters":
-            cands = cluster_keypoints(kp, cfg.cluster_radius * forearm)
-        else:
-            cands = [Candidate(p, float(r), (p[0] - s / 2, p[1] - s / 2, s, s))
-                     for p, r, s in zip(kp.xy, kp.response, kp.size, strict=True)]
-        centres = np.array([c.centre for c in cands])
-        strength = np.array([c.strength for c in cands])
-        prior = pointing_prior(off_axis_angle(aoi, centres)) if cfg.pointing_prior else 1.0
-        score = strength * prior
-        if cfg.distance_prior:
-            score = score / distance_forearms(aoi, centres)
-        if cfg.contrast:
-            score = score * local_contrast(colour, centres - (region.x0, region.y0),
-                                           cfg.contrast_radius * forearm)
+        cands = self.pointed_candidates(kp, aoi)
+        score = self.pointed_scores(cands, kp, colour, region, aoi)
         i = int(np.argmax(score))
-        if score[i] < cfg.min_score:
+        if score[i] < self.cfg.min_score:
             return None
         best = cands[i]
         cx, cy = float(best.centre[0]), float(best.centre[1])
-        side = cfg.sift_box_size * aoi.scale
+        side = self.cfg.sift_box_size * aoi.scale
         bx, by, bw, bh = best.extent
         if bw < side or bh < side:  # never smaller than the SIFT box: the tracker needs texture
             box = _box_around(cx, cy, max(side, bw, bh), w, h)
         else:
             box = _clip_box(bx, by, bw, bh, w, h)
         return Target(box, (cx, cy), float(score[i]), "pointed")
+
+    # The three steps of ``pointed``, each a method so that tools/selection_ideas.py can measure
+    # an alternative to one of them against the rest unchanged.
+    def pointed_keypoints(self, crop: np.ndarray, region: SearchRegion, aoi: AreaOfInterest
+                          ) -> Keypoints:
+        """The features candidates are built from: SIFT as ``sift`` finds them."""
+        return self.keypoints(crop, region)
+
+    def pointed_candidates(self, kp: Keypoints, aoi: AreaOfInterest) -> list[Candidate]:
+        """Clusters of keypoints (objects), or each keypoint alone."""
+        if self.cfg.candidates == "clusters":
+            forearm = float(np.hypot(*(aoi.wrist - aoi.elbow)))
+            return cluster_keypoints(kp, self.cfg.cluster_radius * forearm)
+        return [Candidate(p, float(r), (p[0] - s / 2, p[1] - s / 2, s, s))
+                for p, r, s in zip(kp.xy, kp.response, kp.size, strict=True)]
+
+    def pointed_scores(self, cands: list[Candidate], kp: Keypoints, colour: np.ndarray,
+                       region: SearchRegion, aoi: AreaOfInterest) -> np.ndarray:
+        """Strength × pointing prior (× the optional factors), one score per candidate."""
+        cfg = self.cfg
+        centres = np.array([c.centre for c in cands])
+        score = np.array([c.strength for c in cands])
+        if cfg.pointing_prior:
+            score = score * pointing_prior(off_axis_angle(aoi, centres))
+        if cfg.distance_prior:
+            score = score / distance_forearms(aoi, centres)
+        if cfg.contrast:
+            forearm = float(np.hypot(*(aoi.wrist - aoi.elbow)))
+            score = score * local_contrast(colour, centres - (region.x0, region.y0),
+                                           cfg.contrast_radius * forearm)
+        return score
 
     def _canny_target(
         self, crop: np.ndarray, region: SearchRegion, aoi: AreaOfInterest
