@@ -35,6 +35,10 @@ _SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
 _PNG = b"\x89PNG\r\n\x1a\n"
 
 
+class LimitExceeded(InputError):
+    """Input over one of the limits above (not merely damaged)."""
+
+
 def _mib(n: int) -> str:
     return f"{n / (1024 * 1024):.0f} MiB"
 
@@ -44,7 +48,7 @@ def _bounded(chunks: Iterable[bytes], limit: int, what: str) -> bytes:
     for part in chunks:
         out += part
         if len(out) > limit:
-            raise InputError(f"{what} decompresses to more than {_mib(limit)}")
+            raise LimitExceeded(f"{what} decompresses to more than {_mib(limit)}")
     return bytes(out)
 
 
@@ -76,7 +80,7 @@ def chunk_data(chunk: Chunk, what: str) -> bytes:
     """A chunk's records, decompressed within both its declared size and the limit."""
     declared = chunk.uncompressed_size
     if declared > MAX_CHUNK_BYTES:
-        raise InputError(f"{what} declares {_mib(declared)} of data, over the "
+        raise LimitExceeded(f"{what} declares {_mib(declared)} of data, over the "
                          f"{_mib(MAX_CHUNK_BYTES)} limit")
     if chunk.compression == "":
         parts: Iterable[bytes] = (chunk.data,)
@@ -89,9 +93,9 @@ def chunk_data(chunk: Chunk, what: str) -> bytes:
                          "or none)")
     try:
         data = _bounded(parts, declared, what)
-    except InputError:
-        raise InputError(f"{what} decompresses to more than the {declared} bytes it "
-                         "declares") from None
+    except LimitExceeded:
+        raise LimitExceeded(f"{what} decompresses to more than the {declared} bytes it "
+                            "declares") from None
     except Exception as exc:  # zstandard and lz4 raise their own error types
         raise InputError(f"{what} cannot be decompressed ({exc})") from None
     return data
@@ -115,8 +119,8 @@ def iter_messages(f: IO[bytes], path: Path,
         except StopIteration:
             return
         except RecordLengthLimitExceeded as exc:
-            raise InputError(f"{path}: a record of {_mib(exc.length)}, over the "
-                             f"{_mib(MAX_RECORD_BYTES)} limit") from None
+            raise LimitExceeded(f"{path}: a record of {_mib(exc.length)}, over the "
+                                f"{_mib(MAX_RECORD_BYTES)} limit") from None
         inner: Iterable[object] = (record,)
         if isinstance(record, Chunk):
             n_chunk += 1
@@ -130,6 +134,36 @@ def iter_messages(f: IO[bytes], path: Path,
                 ch = channels.get(rec.channel_id)
                 if ch is not None and (topics is None or ch.topic in topics):
                     yield ch, rec
+
+
+def check_mcap(path: Path) -> None:
+    """Refuse an MCAP file with a record or chunk over the limits, before another reader opens it.
+
+    For readers with no limits of their own (rosbags decompresses a chunk to whatever size it
+    declares, or hides): every chunk is decompressed here within the limits and discarded, one
+    pass at zstd's speed (about 1 GB/s). Damage that is not a limit is left to the real reader,
+    which keeps the messages before it.
+    """
+    try:
+        f = path.open("rb")
+    except OSError:
+        return  # the reader names the file and the error
+    with f:
+        stream = StreamReader(f, skip_magic=False, emit_chunks=True,
+                              record_size_limit=MAX_RECORD_BYTES)
+        n_chunk = 0
+        try:
+            for record in stream.records:
+                if isinstance(record, Chunk):
+                    n_chunk += 1
+                    chunk_data(record, f"{path}: chunk {n_chunk}")
+        except RecordLengthLimitExceeded as exc:
+            raise LimitExceeded(f"{path}: a record of {_mib(exc.length)}, over the "
+                                f"{_mib(MAX_RECORD_BYTES)} limit") from None
+        except LimitExceeded:
+            raise
+        except Exception:  # damage, not a limit: the reader keeps what comes before it
+            return
 
 
 def image_size(data: bytes) -> tuple[int, int] | None:
@@ -165,5 +199,5 @@ def check_image(data: bytes, what: str) -> None:
     size = image_size(data)
     if size is not None and size[0] * size[1] > MAX_IMAGE_PIXELS:
         w, h = size
-        raise InputError(f"{what}: a {w}x{h} image ({w * h / 1e6:.0f} MP), over the "
+        raise LimitExceeded(f"{what}: a {w}x{h} image ({w * h / 1e6:.0f} MP), over the "
                          f"{MAX_IMAGE_PIXELS / 1e6:.0f} MP limit")

@@ -387,6 +387,67 @@ def test_a_bad_compressed_image_is_a_bad_frame(tmp_path, kind) -> None:
     assert good.image is not None and good.t == pytest.approx(1.0)
 
 
+def _png_declaring(w: int, h: int) -> bytes:
+    """The first bytes of a PNG whose header declares a ``w`` × ``h`` frame (no pixels)."""
+    import struct
+    import zlib
+
+    ihdr = b"IHDR" + struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + ihdr
+            + struct.pack(">I", zlib.crc32(ihdr)))
+
+
+@pytest.mark.parametrize("kind", ["ros1", "sqlite3"])
+def test_a_compressed_image_declaring_a_huge_frame_is_a_bad_frame(tmp_path, kind) -> None:
+    """Checked from its header before OpenCV allocates it; the frames after it are kept."""
+    png = cv2.imencode(".png", _smooth())[1].tobytes()
+    bag = write_bag(tmp_path / "bomb", kind, [
+        ("/cam/compressed", 10**9, Compressed(_png_declaring(60000, 60000), "png")),
+        ("/cam/compressed", 2 * 10**9, Compressed(png, "png")),
+    ])
+    bad, good = frames(bag)
+    assert bad.image is None
+    assert bad.reason == "compressed image: a 60000x60000 image (3600 MP), over the 67 MP limit"
+    assert good.image is not None
+
+
+def _crafted_mcap(path: Path, payload: bytes, declared: int) -> Path:
+    """A ROS 2 MCAP storage file whose one zstd chunk holds ``payload`` and declares
+    ``declared`` bytes."""
+    import zstandard
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import Chunk, DataEnd, Footer, Header
+    from mcap.writer import MCAP0_MAGIC
+
+    b = RecordBuilder()
+    Header(profile="ros2", library="crafted").write(b)
+    Chunk(message_start_time=0, message_end_time=0, uncompressed_size=declared,
+          uncompressed_crc=0, compression="zstd", data=zstandard.compress(payload)).write(b)
+    DataEnd(data_section_crc=0).write(b)
+    Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(b)
+    path.write_bytes(MCAP0_MAGIC + b.end() + MCAP0_MAGIC)
+    return path
+
+
+@pytest.mark.skipif(not HAS_MCAP, reason="rosbags without mcap storage")
+def test_a_ros2_mcap_chunk_over_the_limits_is_refused_before_rosbags_reads_it(tmp_path) -> None:
+    """rosbags decompresses a chunk to whatever it holds: dipd checks each chunk first."""
+    huge = _crafted_mcap(tmp_path / "huge.mcap", b"", 1 << 40)  # declares a terabyte
+    with pytest.raises(InputError, match=r"huge.mcap: chunk 1 declares 1048576 MiB of data, "
+                                         r"over the 256 MiB limit"):
+        BagSource(huge)
+    hidden = _crafted_mcap(tmp_path / "hidden.mcap", bytes(8 << 20), 64)  # 8 MiB of zeros
+    with pytest.raises(InputError, match=r"hidden.mcap: chunk 1 decompresses to more than the "
+                                         r"64 bytes it declares"):
+        BagSource(hidden)
+    folder = tmp_path / "bag"
+    folder.mkdir()
+    _crafted_mcap(folder / "bag_0.mcap", b"", 1 << 40)
+    (folder / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    with pytest.raises(InputError, match=r"bag_0.mcap: chunk 1 declares"):
+        BagSource(folder)
+
+
 def _bad_metadata(folder: Path) -> Path:
     folder.mkdir()
     (folder / "metadata.yaml").write_text("rosbag2_bagfile_information: [\n")

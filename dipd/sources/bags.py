@@ -21,6 +21,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from dipd.bounded_read import LimitExceeded, check_image, check_mcap
 from dipd.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -57,7 +58,12 @@ class BagFrame:
 def image_from_msg(msg: Any, msgtype: str) -> np.ndarray:
     """A BGR uint8 image from a deserialised Image / CompressedImage; ValueError if it can't."""
     if msgtype == COMPRESSED:
-        data = np.frombuffer(bytes(msg.data), np.uint8)
+        raw = bytes(msg.data)
+        try:  # a few bytes can declare a frame that OpenCV would try to allocate
+            check_image(raw, "compressed image")
+        except LimitExceeded as exc:  # one bad frame, not a bad bag
+            raise ValueError(str(exc)) from None
+        data = np.frombuffer(raw, np.uint8)
         img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
         if img is None:
             raise ValueError(f"cannot decode the compressed image (format {msg.format!r})")
@@ -109,6 +115,8 @@ class BagSource:
     def __init__(self, path: str | Path, topic: str | None = None) -> None:
         self.path = Path(path)
         self.ros1 = self.path.is_file() and self.path.suffix.lower() == ".bag"
+        for storage in self._mcap_files():
+            check_mcap(storage)  # rosbags decompresses a chunk with no limit of its own
         with closing(self._reader()) as reader:  # _reader() returns it open
             topics = {name: (info.msgtype or "", info.msgcount)
                       for name, info in reader.topics.items()}
@@ -129,6 +137,12 @@ class BagSource:
             raise InputError(f"{self.path}: {topic}: {what}; image topics: {listing}")
         self.topic = topic
         self.msgtype, self.count = images[topic]
+
+    def _mcap_files(self) -> list[Path]:
+        """The MCAP storage files of a ROS 2 bag (the file itself, or those in its folder)."""
+        if self.path.is_dir():
+            return sorted(p for p in self.path.iterdir() if p.suffix.lower() == ".mcap")
+        return [self.path] if self.path.suffix.lower() == ".mcap" else []
 
     def _reader(self) -> Any:
         from rosbags.highlevel import AnyReader
