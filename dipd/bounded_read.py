@@ -17,7 +17,7 @@ import io
 import struct
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 from mcap.exceptions import RecordLengthLimitExceeded
 from mcap.records import Channel, Chunk, Message
@@ -61,19 +61,24 @@ def _zstd_parts(data: bytes) -> Iterator[bytes]:
             yield part
 
 
-def _lz4_parts(data: bytes) -> Iterator[bytes]:
-    import lz4.frame
-
-    d = lz4.frame.LZ4FrameDecompressor()
+def _incremental_parts(d: Any, data: bytes) -> Iterator[bytes]:
+    """``data`` through a decompressor with ``decompress(data, max_length)``, ``eof`` and
+    ``needs_input`` (lz4.frame's and bz2's), one bounded step at a time."""
     pending = data
     while not d.eof:
         part = d.decompress(pending, max_length=_READ_STEP)
         pending = b""
         if not part:
-            if d.needs_input:  # the input ended before the frame did
-                raise ValueError("lz4 frame cut short")
+            if d.needs_input:  # the input ended before the stream did
+                raise ValueError("compressed stream cut short")
             continue
         yield part
+
+
+def _lz4_parts(data: bytes) -> Iterator[bytes]:
+    import lz4.frame
+
+    return _incremental_parts(lz4.frame.LZ4FrameDecompressor(), data)
 
 
 def chunk_data(chunk: Chunk, what: str) -> bytes:
@@ -164,6 +169,85 @@ def check_mcap(path: Path) -> None:
             raise
         except Exception:  # damage, not a limit: the reader keeps what comes before it
             return
+
+
+ROS1_MAGIC = b"#ROSBAG V2.0\n"
+_ROS1_CHUNK = 0x05
+MAX_ROS1_HEADER_BYTES = 1 << 20  # a record header: a few named fields
+
+
+def _bz2_parts(data: bytes) -> Iterator[bytes]:
+    import bz2
+
+    return _incremental_parts(bz2.BZ2Decompressor(), data)
+
+
+def _ros1_fields(header: bytes) -> dict[str, bytes]:
+    fields, i = {}, 0
+    while i + 4 <= len(header):
+        (n,) = struct.unpack_from("<I", header, i)
+        name, _, value = header[i + 4:i + 4 + n].partition(b"=")
+        fields[name.decode("ascii", "replace")] = value
+        i += 4 + n
+    return fields
+
+
+def check_ros1_bag(path: Path) -> None:
+    """Refuse a ROS 1 bag with a record or chunk over the limits, before ``rosbags`` reads it.
+
+    ``rosbags`` decompresses a bz2 or lz4 chunk whole, to whatever it holds; here each chunk is
+    decompressed within its declared ``size`` and :data:`MAX_CHUNK_BYTES`, then discarded.
+    Damage that is not a limit is left to ``rosbags``.
+    """
+    try:
+        f = path.open("rb")
+    except OSError:
+        return
+    with f:
+        if f.read(len(ROS1_MAGIC)) != ROS1_MAGIC:
+            return
+        n_chunk = 0
+        while head := f.read(4):
+            if len(head) < 4:
+                return
+            (hlen,) = struct.unpack("<I", head)
+            if hlen > MAX_ROS1_HEADER_BYTES:
+                raise LimitExceeded(f"{path}: a record header of {_mib(hlen)}, over the "
+                                    f"{_mib(MAX_ROS1_HEADER_BYTES)} limit")
+            fields = _ros1_fields(f.read(hlen))
+            raw_len = f.read(4)
+            if len(raw_len) < 4:
+                return
+            (dlen,) = struct.unpack("<I", raw_len)
+            if fields.get("op") != bytes([_ROS1_CHUNK]):
+                f.seek(dlen, io.SEEK_CUR)
+                continue
+            n_chunk += 1
+            what = f"{path}: chunk {n_chunk}"
+            if dlen > MAX_RECORD_BYTES:
+                raise LimitExceeded(f"{what}: a record of {_mib(dlen)}, over the "
+                                    f"{_mib(MAX_RECORD_BYTES)} limit")
+            size = fields.get("size", b"")
+            declared = struct.unpack("<I", size)[0] if len(size) == 4 else MAX_CHUNK_BYTES
+            if declared > MAX_CHUNK_BYTES:
+                raise LimitExceeded(f"{what} declares {_mib(declared)} of data, over the "
+                                    f"{_mib(MAX_CHUNK_BYTES)} limit")
+            data = f.read(dlen)
+            compression = fields.get("compression", b"none")
+            parts: Iterable[bytes]
+            if compression == b"bz2":
+                parts = _bz2_parts(data)
+            elif compression == b"lz4":
+                parts = _lz4_parts(data)
+            else:
+                continue  # stored as it is: its size on disk is its size
+            try:
+                _bounded(parts, declared, what)
+            except LimitExceeded:
+                raise LimitExceeded(f"{what} decompresses to more than the {declared} bytes "
+                                    "it declares") from None
+            except Exception:  # damage: rosbags reports it and keeps the chunks before
+                return
 
 
 def image_size(data: bytes) -> tuple[int, int] | None:

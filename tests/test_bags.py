@@ -448,6 +448,41 @@ def test_a_ros2_mcap_chunk_over_the_limits_is_refused_before_rosbags_reads_it(tm
         BagSource(folder)
 
 
+def _ros1_bag_with_chunk_size(tmp_path: Path, fmt: str, size: int | None) -> Path:
+    """A compressed ROS 1 bag of two frames; ``size``: the chunk's declared size, rewritten."""
+    import struct
+
+    def compress(writer: Any) -> None:
+        writer.set_compression(getattr(Writer1.CompressionFormat, fmt.upper()))
+
+    png = cv2.imencode(".png", _smooth())[1].tobytes()
+    bag = write_bag(tmp_path / f"{fmt}-{size}", "ros1", [
+        ("/cam/compressed", 10**9, Compressed(png, "png")),
+        ("/cam/compressed", 2 * 10**9, Compressed(png, "png")),
+    ], setup=compress)
+    if size is not None:
+        data = bytearray(bag.read_bytes())
+        at = data.index(b"size=") + 5  # the first chunk's header (the bag header has no size)
+        data[at:at + 4] = struct.pack("<I", size)
+        bag.write_bytes(bytes(data))
+    return bag
+
+
+@pytest.mark.parametrize("fmt", ["bz2", "lz4"])
+def test_a_ros1_chunk_over_the_limits_is_refused_before_rosbags_reads_it(tmp_path, fmt) -> None:
+    """rosbags decompresses a ROS 1 chunk whole: dipd decompresses it within limits first."""
+    ok = _ros1_bag_with_chunk_size(tmp_path, fmt, None)
+    assert [f.image is not None for f in frames(ok)] == [True, True]
+    hidden = _ros1_bag_with_chunk_size(tmp_path, fmt, 64)
+    with pytest.raises(InputError, match=rf"{fmt}-64.bag: chunk 1 decompresses to more than "
+                                         r"the 64 bytes it declares"):
+        BagSource(hidden)
+    huge = _ros1_bag_with_chunk_size(tmp_path, fmt, 0xFFFFFFFF)
+    with pytest.raises(InputError, match=r"chunk 1 declares 4096 MiB of data, over the 256 MiB "
+                                         r"limit"):
+        BagSource(huge)
+
+
 def _bad_metadata(folder: Path) -> Path:
     folder.mkdir()
     (folder / "metadata.yaml").write_text("rosbag2_bagfile_information: [\n")

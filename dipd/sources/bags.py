@@ -21,7 +21,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from dipd.bounded_read import LimitExceeded, check_image, check_mcap
+from dipd.bounded_read import LimitExceeded, check_image, check_mcap, check_ros1_bag
 from dipd.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -115,8 +115,11 @@ class BagSource:
     def __init__(self, path: str | Path, topic: str | None = None) -> None:
         self.path = Path(path)
         self.ros1 = self.path.is_file() and self.path.suffix.lower() == ".bag"
+        # rosbags decompresses a chunk with no limit of its own: each is checked first.
+        if self.ros1:
+            check_ros1_bag(self.path)
         for storage in self._mcap_files():
-            check_mcap(storage)  # rosbags decompresses a chunk with no limit of its own
+            check_mcap(storage)
         with closing(self._reader()) as reader:  # _reader() returns it open
             topics = {name: (info.msgtype or "", info.msgcount)
                       for name, info in reader.topics.items()}
