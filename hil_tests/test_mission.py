@@ -18,6 +18,7 @@ from hil_tests.rig import (
 )
 
 STATES = ["POINTING", "POSE", "TARGET", "APPROACH", "IDLE"]
+TARGET_AREA_RATIO = 0.15  # control.target_area_ratio of config/dipd.yaml, which the rig keeps
 
 
 @pytest.mark.parametrize("link", ["serial", "mavlink"])
@@ -62,7 +63,15 @@ def test_full_mission(rig: Rig, link: str) -> None:
     assert len(moving) >= 10, f"only {len(moving)} thrust commands during the approach"
     thrust = [axes(c, link) for c in moving]
     assert all(yaw > 0 for _, yaw, _ in thrust), "yaw must turn toward the target (right)"
-    assert all(surge > 0 for surge, _, _ in thrust), "surge must be forward while too far"
+    # Never backward on the wire; forward in every control step while the box is below its
+    # share of the image. Once it reaches it, the commands of the arrive_frames it takes to
+    # declare the arrival are streamed too, and may already be 0: "too far" is dipd's own area
+    # ratio, not the command's position in the stream.
+    assert all(surge >= 0 for surge, _, _ in thrust), ("surge must never be backward", thrust)
+    tracking = [r for r in dipd.records("control") if r["status"] == "tracking"]
+    far = [r for r in tracking if r["area_ratio"] < TARGET_AREA_RATIO]
+    assert len(far) >= 5, f"only {len(far)} control steps while too far"
+    assert all(r["setpoint"]["surge"] > 0 for r in far), "surge must be forward while too far"
     # Surge falls as the target fills the image, then is zero from the arrival on.
     peak = max(s for s, _, _ in thrust)
     assert thrust[-1][0] < 0.5 * peak, (thrust[-1], peak)
