@@ -82,7 +82,13 @@ def run_bench(
     cfg: Config, input_path: Path, *, size: tuple[int, int] = (640, 480), iterations: int = 300,
     rounds: int = 10, warmup: int = 10,
 ) -> dict[str, Any]:
-    """Measure every variant; returns the JSON-ready report."""
+    """Measure every variant; returns the JSON-ready report.
+
+    The warm-up is at most a thirtieth of ``iterations`` (10 for the default 300) and there are
+    no more rounds than iterations, so a short smoke run (``--iterations 3``) stays short.
+    """
+    warmup = min(warmup, max(1, iterations // 30))
+    rounds = max(1, min(rounds, iterations))
     frames = load_frames(input_path, size)
     pose = BlazePose(cfg.pose)
     pipe = DipPipeline(cfg, pose=pose)

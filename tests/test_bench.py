@@ -17,7 +17,7 @@ STAGES = {"landmark_only", "detector_only", "pose_video", "pose_detect_every_fra
 
 
 def test_bench_json_has_every_figure(capsys) -> None:
-    assert main(["bench", str(SAMPLE), "--json", "--iterations", "10"]) == 0
+    assert main(["bench", str(SAMPLE), "--json", "--iterations", "3"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert set(report) >= KEYS
     assert set(report["stages"]) == STAGES
@@ -27,7 +27,7 @@ def test_bench_json_has_every_figure(capsys) -> None:
 
 
 def test_bench_table(capsys) -> None:
-    assert main(["bench", str(SAMPLE), "--iterations", "10", "--method", "canny"]) == 0
+    assert main(["bench", str(SAMPLE), "--iterations", "3", "--method", "canny"]) == 0
     out = capsys.readouterr().out
     assert "pose video / landmark-only ceiling" in out and "canny" in out
 

@@ -31,7 +31,9 @@ def test_install_keeps_tuned_config_and_uninstall_removes_the_rest(tmp_path: Pat
     unit = root / "etc/systemd/system/dipd.service"
     conf = root / "etc/dipd/dipd.yaml"
     python = root / "opt/dipd/venv/bin/python"
-    assert unit.is_file() and conf.read_text() == (ROOT / "config/dipd.yaml").read_text()
+    shipped = (ROOT / "config/dipd.yaml").read_text()
+    assert unit.is_file() and conf.read_text() == shipped
+    assert (root / "opt/dipd/share/dipd.yaml.default").read_text() == shipped  # uninstall's key
     # The staged venv already names its final home in its scripts and the unit's paths.
     assert (root / "opt/dipd/venv/bin/dipd").read_text().startswith("#!/opt/dipd/venv/bin/py")
     assert "ExecStart=/opt/dipd/venv/bin/dipd run --config /etc/dipd/dipd.yaml" in \
@@ -56,10 +58,16 @@ def test_install_keeps_tuned_config_and_uninstall_removes_the_rest(tmp_path: Pat
     assert not unit.exists() and not (root / "opt/dipd").exists()
     assert conf.exists() and "differs from the shipped default" in r.stdout
 
-    conf.unlink()
-    make("install", root)
-    make("uninstall", root)
-    assert not (root / "etc/dipd").exists()
+    # An untouched config leaves with the rest. Staged as install leaves it (checked above)
+    # rather than by a third install, which would cost half a minute of pip.
+    fresh = tmp_path / "fresh"
+    (fresh / "opt/dipd/share").mkdir(parents=True)
+    (fresh / "etc/dipd").mkdir(parents=True)
+    shutil.copy(ROOT / "config/dipd.yaml", fresh / "opt/dipd/share/dipd.yaml.default")
+    shutil.copy(ROOT / "config/dipd.yaml", fresh / "etc/dipd/dipd.yaml")
+    r = make("uninstall", fresh)
+    assert r.returncode == 0, r.stderr
+    assert not (fresh / "etc/dipd").exists() and not (fresh / "opt/dipd").exists()
 
 
 def test_install_refuses_an_interpreter_in_a_home_folder(tmp_path: Path) -> None:
