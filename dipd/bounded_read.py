@@ -86,7 +86,7 @@ def chunk_data(chunk: Chunk, what: str) -> bytes:
     declared = chunk.uncompressed_size
     if declared > MAX_CHUNK_BYTES:
         raise LimitExceeded(f"{what} declares {_mib(declared)} of data, over the "
-                         f"{_mib(MAX_CHUNK_BYTES)} limit")
+                            f"{_mib(MAX_CHUNK_BYTES)} limit")
     if chunk.compression == "":
         parts: Iterable[bytes] = (chunk.data,)
     elif chunk.compression == "zstd":
@@ -232,15 +232,12 @@ def check_ros1_bag(path: Path) -> None:
             if declared > MAX_CHUNK_BYTES:
                 raise LimitExceeded(f"{what} declares {_mib(declared)} of data, over the "
                                     f"{_mib(MAX_CHUNK_BYTES)} limit")
-            data = f.read(dlen)
             compression = fields.get("compression", b"none")
-            parts: Iterable[bytes]
-            if compression == b"bz2":
-                parts = _bz2_parts(data)
-            elif compression == b"lz4":
-                parts = _lz4_parts(data)
-            else:
-                continue  # stored as it is: its size on disk is its size
+            if compression not in (b"bz2", b"lz4"):
+                f.seek(dlen, io.SEEK_CUR)  # stored as it is: its size on disk is its size
+                continue
+            data = f.read(dlen)
+            parts = _bz2_parts(data) if compression == b"bz2" else _lz4_parts(data)
             try:
                 _bounded(parts, declared, what)
             except LimitExceeded:
@@ -284,4 +281,4 @@ def check_image(data: bytes, what: str) -> None:
     if size is not None and size[0] * size[1] > MAX_IMAGE_PIXELS:
         w, h = size
         raise LimitExceeded(f"{what}: a {w}x{h} image ({w * h / 1e6:.0f} MP), over the "
-                         f"{MAX_IMAGE_PIXELS / 1e6:.0f} MP limit")
+                            f"{MAX_IMAGE_PIXELS / 1e6:.0f} MP limit")
