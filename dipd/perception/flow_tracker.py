@@ -25,14 +25,7 @@ import cv2
 import numpy as np
 
 from dipd.config import TrackerConfig
-from dipd.perception.tracker import (
-    Box,
-    StaleFrames,
-    TrackResult,
-    clip_box,
-    grey_of,
-    held_result,
-)
+from dipd.perception.tracker import Box, ScaleTracker, TrackResult, clip_box
 
 LK_WINDOW = (21, 21)
 LK_LEVELS = 3
@@ -42,29 +35,17 @@ CORNER_QUALITY = 0.01
 FloatBox = tuple[float, float, float, float]  # cx, cy, w, h
 
 
-class FlowTracker:
+class FlowTracker(ScaleTracker):
     """KLT corners + a RANSAC similarity fit; :meth:`start`, then :meth:`update` per frame."""
 
     def __init__(self, cfg: TrackerConfig) -> None:
-        self.cfg = cfg
-        self._stale = StaleFrames(cfg.max_stale_frames)
-        self._lost = "not started"
+        super().__init__(cfg)
         self._prev: np.ndarray | None = None
         self._ref_pts = np.empty((0, 2), np.float32)  # where each point was at the reference
         self._pts = np.empty((0, 2), np.float32)  # where it is now
         self._ref_box: FloatBox = (0.0, 0.0, 0.0, 0.0)
         self._ref_scale = 1.0  # the box's scale (vs the start) at the reference frame
-        self._scale = 1.0
         self._seeded = 0
-        self._start_area = 0.0
-        self._last: TrackResult | None = None
-
-    @property
-    def tracking(self) -> bool:
-        return self._prev is not None and not self._lost
-
-    def stop(self) -> None:
-        self._prev, self._lost = None, "stopped"
 
     def _corners(self, grey: np.ndarray, box: Box) -> np.ndarray:
         """Shi-Tomasi corners in ``box``, none weaker than ``flow_min_corner_strength``.
@@ -90,13 +71,10 @@ class FlowTracker:
 
     def start(self, frame_bgr: np.ndarray, box: Box) -> TrackResult:
         """Find corners in ``box`` (x, y, w, h); ok=False says why the target cannot be followed."""
-        self._prev = None
-        height, width = frame_bgr.shape[:2]
-        b = clip_box(box, width, height)
-        if b is None:
-            self._lost = f"start box {box} is outside the {width}×{height} frame"
-            return TrackResult(False, self._lost)
-        grey = grey_of(frame_bgr)
+        begun = self._start_box(frame_bgr, box)
+        if isinstance(begun, TrackResult):
+            return begun
+        grey, b = begun
         pts = self._corners(grey, b)
         if len(pts) < self.cfg.flow_min_points:
             self._lost = (
@@ -105,20 +83,12 @@ class FlowTracker:
             )
             return TrackResult(False, self._lost, b)
         x, y, w, h = b
-        self._prev, self._lost = grey, ""
-        self._stale.reset(grey)
+        self._prev = grey
         self._ref_pts, self._pts = pts, pts.copy()
         self._ref_box = (x + w / 2.0, y + h / 2.0, float(w), float(h))
-        self._ref_scale = self._scale = 1.0
+        self._ref_scale = 1.0
         self._seeded = len(pts)
-        self._start_area = float(w * h)
-        extent = (float(x), float(y), float(w), float(h))
-        self._last = TrackResult(True, "tracking started", b, confidence=1.0, extent=extent)
-        return self._last
-
-    def _fail(self, reason: str, box: Box | None = None) -> TrackResult:
-        self._lost = reason
-        return TrackResult(False, reason, box, scale=self._scale)
+        return self._started(grey, b)
 
     def _flow(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Points that flow forward and back consistently: (reference, now)."""
@@ -141,14 +111,9 @@ class FlowTracker:
 
     def update(self, frame_bgr: np.ndarray) -> TrackResult:
         """Follow the target into ``frame_bgr``."""
-        if self._prev is None or self._lost:
-            return TrackResult(False, f"not tracking ({self._lost})", scale=self._scale)
-        grey = grey_of(frame_bgr)
-        if self._stale.seen(grey):
-            if self._stale.frozen:
-                self._lost = self._stale.reason()
-                return self._stale.lost_result()
-            return held_result(self._last, self._stale.count)
+        grey = self._new_grey(frame_bgr)
+        if isinstance(grey, TrackResult):
+            return grey
         height, width = grey.shape[:2]
         ref, now = self._flow(grey)
         need = self.cfg.flow_min_points
@@ -183,19 +148,15 @@ class FlowTracker:
         box = clip_box(_rounded(extent), width, height)
         if box is None:
             return self._fail("the target left the frame")
-        if w * h < self.cfg.min_box_fraction * self._start_area:
-            return self._fail(
-                f"the box collapsed: {w * h:.0f} px² < {self.cfg.min_box_fraction:.2f} × start "
-                f"area {self._start_area:.0f} px²", box,
-            )
+        collapsed = self._collapsed(w, h, box)
+        if collapsed is not None:
+            return collapsed
         self._prev, self._scale = grey, scale
         self._ref_pts, self._pts = ref[keep], now[keep].astype(np.float32)
         confidence = min(1.0, len(self._pts) / max(self._seeded, 1))
         if len(self._pts) < max(2 * need, self.cfg.flow_reseed_fraction * self._seeded):
             self._reseed(grey, box, (cx, cy, w, h))
-        self._last = TrackResult(True, "tracking", box, confidence=confidence, scale=scale,
-                                 extent=extent)
-        return self._last
+        return self._tracked(box, confidence, scale, extent)
 
     def _reseed(self, grey: np.ndarray, box: Box, now: FloatBox) -> None:
         """Corners afresh inside the current box, which becomes the new reference."""

@@ -26,42 +26,27 @@ import cv2
 import numpy as np
 
 from dipd.config import TrackerConfig
-from dipd.perception.tracker import Box, StaleFrames, TrackResult, clip_box, grey_of, held_result
+from dipd.perception.tracker import Box, ScaleTracker, TrackResult, clip_box
 
 # A template flatter than this (standard deviation, grey levels) has nothing to match.
 MIN_CONTRAST = 4.0
 
 
-class TemplateTracker:
+class TemplateTracker(ScaleTracker):
     """Multi-scale NCC on the start patch; :meth:`start`, then :meth:`update` per frame."""
 
     def __init__(self, cfg: TrackerConfig) -> None:
-        self.cfg = cfg
-        self._stale = StaleFrames(cfg.max_stale_frames)
+        super().__init__(cfg)
         self._template: np.ndarray | None = None
-        self._lost = "not started"
         self._centre = (0.0, 0.0)
-        self._scale = 1.0
-        self._start_area = 0.0
-        self._last: TrackResult | None = None
-
-    @property
-    def tracking(self) -> bool:
-        return self._template is not None and not self._lost
-
-    def stop(self) -> None:
-        self._template, self._lost = None, "stopped"
 
     def start(self, frame_bgr: np.ndarray, box: Box) -> TrackResult:
         """Take the patch in ``box`` (x, y, w, h) as the template; ok=False says why not."""
-        self._template = None
-        height, width = frame_bgr.shape[:2]
-        b = clip_box(box, width, height)
-        if b is None:
-            self._lost = f"start box {box} is outside the {width}×{height} frame"
-            return TrackResult(False, self._lost)
+        begun = self._start_box(frame_bgr, box)
+        if isinstance(begun, TrackResult):
+            return begun
+        grey, b = begun
         x, y, w, h = b
-        grey = grey_of(frame_bgr)
         patch = grey[y : y + h, x : x + w]
         contrast = float(patch.std())
         if min(w, h) < 4 or contrast < MIN_CONTRAST:
@@ -72,17 +57,7 @@ class TemplateTracker:
             return TrackResult(False, self._lost, b)
         self._template = patch.astype(np.float32)
         self._centre = (x + w / 2.0, y + h / 2.0)
-        self._scale = 1.0
-        self._start_area = float(w * h)
-        self._lost = ""
-        self._stale.reset(grey)
-        extent = (float(x), float(y), float(w), float(h))
-        self._last = TrackResult(True, "tracking started", b, confidence=1.0, extent=extent)
-        return self._last
-
-    def _fail(self, reason: str, box: Box | None = None, score: float = 0.0) -> TrackResult:
-        self._lost = reason
-        return TrackResult(False, reason, box, confidence=max(score, 0.0), scale=self._scale)
+        return self._started(grey, b)
 
     def _match(self, grey: np.ndarray, scale: float) -> tuple[float, float, float] | None:
         """(score, centre x, centre y) of the template at ``scale`` near the last centre."""
@@ -114,14 +89,10 @@ class TemplateTracker:
 
     def update(self, frame_bgr: np.ndarray) -> TrackResult:
         """Follow the target into ``frame_bgr``."""
-        if self._template is None or self._lost:
-            return TrackResult(False, f"not tracking ({self._lost})", scale=self._scale)
-        grey = grey_of(frame_bgr)
-        if self._stale.seen(grey):
-            if self._stale.frozen:
-                self._lost = self._stale.reason()
-                return self._stale.lost_result()
-            return held_result(self._last, self._stale.count)
+        grey = self._new_grey(frame_bgr)
+        if isinstance(grey, TrackResult):
+            return grey
+        assert self._template is not None
         step = self.cfg.template_scale_step
         best: tuple[float, float, float, float] | None = None
         for s in (self._scale / step, self._scale, self._scale * step):
@@ -143,12 +114,8 @@ class TemplateTracker:
         box = clip_box((round(extent[0]), round(extent[1]), round(w), round(h)), width, height)
         if box is None or not (0.0 <= cx < width and 0.0 <= cy < height):
             return self._fail("the target left the frame", score=score)
-        if w * h < self.cfg.min_box_fraction * self._start_area:
-            return self._fail(
-                f"the box collapsed: {w * h:.0f} px² < {self.cfg.min_box_fraction:.2f} × start "
-                f"area {self._start_area:.0f} px²", box, score,
-            )
-        self._centre, self._scale = (cx, cy), scale
-        self._last = TrackResult(True, "tracking", box, confidence=score, scale=scale,
-                                 extent=extent)
-        return self._last
+        collapsed = self._collapsed(w, h, box, score)
+        if collapsed is not None:
+            return collapsed
+        self._centre = (cx, cy)
+        return self._tracked(box, score, scale, extent)

@@ -314,6 +314,83 @@ class CamShiftTracker:
         self._hist, self._window, self._lost = None, None, "stopped"
 
 
+class ScaleTracker:
+    """What the template and flow trackers share, each adding how it finds the box.
+
+    The start box is cut to the frame; a repeated frame holds the last box, and a frozen
+    camera ends the track; a box that shrinks below ``min_box_fraction`` of its start area
+    ends it; and a lost track stays lost until the next :meth:`start`.
+    """
+
+    def __init__(self, cfg: TrackerConfig) -> None:
+        self.cfg = cfg
+        self._stale = StaleFrames(cfg.max_stale_frames)
+        self._lost = "not started"
+        self._active = False  # started and not stopped
+        self._scale = 1.0
+        self._start_area = 0.0
+        self._last: TrackResult | None = None
+
+    @property
+    def tracking(self) -> bool:
+        return self._active and not self._lost
+
+    def stop(self) -> None:
+        self._active, self._lost = False, "stopped"
+
+    def _start_box(self, frame_bgr: np.ndarray, box: Box) -> tuple[np.ndarray, Box] | TrackResult:
+        """(grey frame, ``box`` cut to it), or the failed start when no box is left."""
+        self._active = False
+        height, width = frame_bgr.shape[:2]
+        b = clip_box(box, width, height)
+        if b is None:
+            self._lost = f"start box {box} is outside the {width}×{height} frame"
+            return TrackResult(False, self._lost)
+        return grey_of(frame_bgr), b
+
+    def _started(self, grey: np.ndarray, b: Box) -> TrackResult:
+        x, y, w, h = b
+        self._active, self._lost = True, ""
+        self._scale, self._start_area = 1.0, float(w * h)
+        self._stale.reset(grey)
+        extent = (float(x), float(y), float(w), float(h))
+        self._last = TrackResult(True, "tracking started", b, confidence=1.0, extent=extent)
+        return self._last
+
+    def _new_grey(self, frame_bgr: np.ndarray) -> np.ndarray | TrackResult:
+        """The frame in grey when it is new; else the answer for a lost track or a repeat."""
+        if not self.tracking:
+            return TrackResult(False, f"not tracking ({self._lost})", scale=self._scale)
+        grey = grey_of(frame_bgr)
+        if self._stale.seen(grey):
+            if self._stale.frozen:
+                self._lost = self._stale.reason()
+                return self._stale.lost_result()
+            return held_result(self._last, self._stale.count)
+        return grey
+
+    def _fail(self, reason: str, box: Box | None = None, score: float = 0.0) -> TrackResult:
+        self._lost = reason
+        return TrackResult(False, reason, box, confidence=max(score, 0.0), scale=self._scale)
+
+    def _collapsed(self, w: float, h: float, box: Box, score: float = 0.0
+                   ) -> TrackResult | None:
+        """The lost track when the box is below ``min_box_fraction`` of its start area."""
+        if w * h >= self.cfg.min_box_fraction * self._start_area:
+            return None
+        return self._fail(
+            f"the box collapsed: {w * h:.0f} px² < {self.cfg.min_box_fraction:.2f} × start "
+            f"area {self._start_area:.0f} px²", box, score,
+        )
+
+    def _tracked(self, box: Box, confidence: float, scale: float,
+                 extent: tuple[float, float, float, float]) -> TrackResult:
+        self._scale = scale
+        self._last = TrackResult(True, "tracking", box, confidence=confidence, scale=scale,
+                                 extent=extent)
+        return self._last
+
+
 def held_result(last: TrackResult | None, stale: int) -> TrackResult:
     """The previous answer again, marked as not fresh: a repeated frame measures nothing."""
     if last is None:
