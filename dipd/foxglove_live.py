@@ -27,6 +27,7 @@ from typing import Any
 import cv2
 
 from dipd.errors import DipdError
+from dipd.newest_frame import NewestFrame
 from dipd.recording import (
     ANNOTATIONS_TOPIC,
     CAMERA_TOPIC,
@@ -78,11 +79,7 @@ class FoxgloveLive:
             max_queue)
         self._watched = False  # anyone subscribed to a record channel
         self._watched_camera = False
-        self._lock = threading.Lock()
-        self._image: Any = None
-        self._result: Any = None
-        self._frame_t = 0.0
-        self._seq = 0
+        self._frames = NewestFrame()
         self._anchor_ns: int | None = None
         self._server: Any = None
         self._context: Any = None
@@ -103,9 +100,7 @@ class FoxgloveLive:
     def frame(self, t: float, image: Any, result: Any = None) -> None:
         if not self._watched_camera or image is None:
             return
-        with self._lock:
-            self._image, self._result, self._frame_t = image, result, t
-            self._seq += 1
+        self._frames.offer(t, image, result)
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -214,13 +209,12 @@ class FoxgloveLive:
             except Exception as exc:  # a bad record must not end the live view
                 log.debug("foxglove: record not sent (%s)", exc)
             if time.monotonic() >= next_frame:
-                with self._lock:
-                    seq, image, result, t = self._seq, self._image, self._result, self._frame_t
-                if seq != sent_seq and image is not None:
-                    sent_seq = seq
+                latest = self._frames.latest()
+                if latest.seq != sent_seq and latest.image is not None:
+                    sent_seq = latest.seq
                     next_frame = time.monotonic() + period
                     try:
-                        self._send_frame(t, image, result)
+                        self._send_frame(latest.t or 0.0, latest.image, latest.result)
                     except Exception as exc:
                         log.debug("foxglove: frame not sent (%s)", exc)
                 elif self._watched_camera:

@@ -38,6 +38,7 @@ import cv2
 import numpy as np
 
 from dipd.errors import DipdError
+from dipd.newest_frame import NewestFrame
 from dipd.telemetry import _jsonable
 
 log = logging.getLogger(__name__)
@@ -116,10 +117,7 @@ class DebugView:
         self._records = 0
         self._started_at: float | None = None  # monotonic, at the first record: mission clock
         self._state_since: float | None = None  # monotonic, when the state last changed
-        self._image: Any = None  # the newest frame (a reference, never a copy)
-        self._result: Any = None
-        self._frame_t: float | None = None
-        self._seq = 0  # frames offered by frame()
+        self._frames = NewestFrame()
         self._enc_lock = threading.Lock()  # one encoder at a time, never taken by the feeders
         self._enc_seq = -1
         self._enc_at = 0.0
@@ -165,9 +163,7 @@ class DebugView:
 
     def frame(self, t: float, image: Any, result: Any) -> None:
         """Remember the newest frame and its result; the previous one is dropped."""
-        with self._lock:
-            self._image, self._result, self._frame_t = image, result, t
-            self._seq += 1
+        self._frames.offer(t, image, result)
 
     # -- lifecycle -------------------------------------------------------------------------
 
@@ -203,7 +199,8 @@ class DebugView:
 
     def describe(self) -> str:
         """One line for the run summary."""
-        return (f"debug view {self.url}: {self._seq} frames offered, {self.encoded} encoded, "
+        return (f"debug view {self.url}: {self._frames.latest().seq} frames offered, "
+                f"{self.encoded} encoded, "
                 f"{self.parts_sent} sent, {self.refused} connections refused")
 
     def close(self) -> None:
@@ -230,9 +227,10 @@ class DebugView:
         now = time.monotonic()
         with self._lock:
             st = dict(self._status)
-            seq, frame_t, records = self._seq, self._frame_t, self._records
+            records = self._records
             started, since = self._started_at, self._state_since
-        st.update(frames=seq, frame_t=frame_t, records=records, encoded=self.encoded,
+        latest = self._frames.latest()
+        st.update(frames=latest.seq, frame_t=latest.t, records=records, encoded=self.encoded,
                   parts_sent=self.parts_sent, max_fps=self.max_fps, now=now,
                   mission_s=None if started is None else round(now - started, 2),
                   state_s=None if since is None else round(now - since, 2),
@@ -242,8 +240,8 @@ class DebugView:
     def latest_jpeg(self) -> tuple[int, bytes | None]:
         """The newest frame as JPEG, encoded at most ``max_fps`` times a second in all."""
         with self._enc_lock:
-            with self._lock:
-                seq, image, result = self._seq, self._image, self._result
+            latest = self._frames.latest()
+            seq, image, result = latest.seq, latest.image, latest.result
             now = time.monotonic()
             fresh = now - self._enc_at >= 1.0 / self.max_fps
             if image is not None and seq != self._enc_seq and (fresh or self._jpeg is None):

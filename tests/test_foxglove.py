@@ -184,7 +184,7 @@ def test_with_nobody_watching_the_feeders_only_read_a_flag() -> None:
         for i in range(1000):
             live.write("setpoint", i / 20, surge=0.1, yaw=0.0, heave=0.0)
             live.frame(i / 20, np.zeros((48, 64, 3), np.uint8), None)
-        assert live._queue.qsize() == 0 and live._image is None
+        assert live._queue.qsize() == 0 and live._frames.latest().image is None
         assert live.sent == 0 and live.dropped == 0
 
 
