@@ -16,6 +16,7 @@ import pytest
 from dipd.cli import main
 from dipd.config import Config, load_config
 from dipd.control.setpoint import NEUTRAL
+from dipd.links.base import LinkError
 from dipd.links.fake import FakeLink
 from dipd.runtime import factory
 from dipd.runtime.daemon import Daemon
@@ -360,6 +361,42 @@ def test_autopilot_link_without_arming_streams_only_while_in_control(worker_fact
     # The only disarm is the new connection's hello (before the pilot's arm): none from dipd.
     events = [e.event for e in link.commands]
     assert events.count("disarm") == 1 and events.index("disarm") < events.index("arm")
+
+
+class _ReleaseFailsOnceLink(_RecordingLink):
+    """An autopilot link whose first hand-back to the pilot (on the stream thread) fails."""
+
+    def __init__(self, cfg) -> None:
+        super().__init__(cfg)
+        self.releases: list[tuple[str, bool]] = []  # (thread, went out)
+        self.outputs_at_release: list[tuple[float, float, float]] = []
+
+    def release(self) -> None:
+        thread = threading.current_thread().name
+        if thread == "dipd-stream" and not self.releases:
+            self.releases.append((thread, False))
+            raise LinkError("fake link: write failed: cable pulled during the release")
+        self.releases.append((thread, True))
+        self.outputs_at_release.append(self.current_outputs())
+        if thread == "dipd-stream" and self.daemon is not None:
+            self.daemon.request_stop("test: released")
+
+
+@pytest.mark.timeout(120)
+def test_a_failed_hand_back_to_the_pilot_is_tried_again(worker_factory, tmp_path) -> None:
+    """Neutral and the release that end dipd's control are retried on the next ticks when the
+    link fails under them: an autopilot link sends nothing else while idle."""
+    cfg = sim_config(missions=0)
+    cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, type="mavlink"))
+    link = _ReleaseFailsOnceLink(cfg.link)
+    cam = make_camera(cfg.camera, thrust=link.current_setpoint)
+    daemon = Daemon(cfg, cam, link, worker=worker_factory(cfg), telemetry=Telemetry(None))
+    link.daemon = daemon
+    run(daemon, stop_after=100)
+    assert daemon.stats.outcomes[:1] == ["arrived"]
+    assert link.releases[0] == ("dipd-stream", False)
+    assert ("dipd-stream", True) in link.releases, link.releases  # not left to the stop
+    assert link.outputs_at_release[0] == (0, 0, 0)  # neutral went out before the release
 
 
 @pytest.mark.timeout(60)

@@ -529,7 +529,6 @@ class Daemon:
         stream = self.link.streams_when_idle or in_control
         # A link that streams only while dipd has control hands the channels back when it ends.
         release = self._in_control and not in_control and not self.link.streams_when_idle
-        self._in_control = in_control
         try:
             with self._link_lock:
                 if stream:
@@ -542,8 +541,12 @@ class Daemon:
                 sent = self.clock()
                 status = self.link.poll(sent)
         except LinkError as exc:
+            # Control is not counted as handed back until neutral and the release went out:
+            # the next tick tries them again (after the reconnect, on an autopilot link that
+            # sends nothing while idle, nothing else would).
             self._post(self._on_link_error, exc)
             return
+        self._in_control = in_control
         if stream:
             self.stats.setpoints += 1
             self.stats.send_times.append(sent)
