@@ -68,6 +68,20 @@ def approach_start(dipd: Dipd) -> float:
     return float(dipd.wait_state("APPROACH", 25.0)["t"])
 
 
+def thrusting_approach(rig: Rig, vehicle: Sitl, *, arm: bool) -> Dipd:
+    """dipd approaching an endless target with thrust at the firmware's motors. ``arm``: dipd
+    arms the vehicle itself; otherwise the pilot (this test) arms it first."""
+    gcs = vehicle.gcs
+    assert gcs is not None
+    if not arm:
+        gcs.arm()
+    dipd = rig.start_dipd(dipd_config(rig, vehicle, rig.write_script(endless()), arm=arm))
+    t_app = approach_start(dipd)
+    wait_until(lambda: any(thrusting(s) for s in gcs.servo_between(t_app)), 10.0,
+               "thrust at the motors")
+    return dipd
+
+
 def dipd_stage_reached(dipd: Dipd) -> float:
     """When dipd would drive: a target (TARGET or APPROACH) or, for a vehicle it may not arm,
     its word that it waits for the pilot to arm (no mission starts before)."""
@@ -202,12 +216,7 @@ def test_pilot_disarm_mid_approach_ends_it_and_dipd_never_rearms(
         rig: Rig, vehicle: Sitl, arm: bool) -> None:
     gcs = vehicle.gcs
     assert gcs is not None
-    if not arm:
-        gcs.arm()
-    dipd = rig.start_dipd(dipd_config(rig, vehicle, rig.write_script(endless()), arm=arm))
-    t_app = approach_start(dipd)
-    wait_until(lambda: any(thrusting(s) for s in gcs.servo_between(t_app)), 10.0,
-               "thrust at the motors")
+    dipd = thrusting_approach(rig, vehicle, arm=arm)
     t_dis = gcs.disarm()  # the pilot's word: the heartbeat that shows it
     # dipd hears the same heartbeat: the approach ends at once, for that reason.
     ended = wait_until(lambda: transition(dipd, lambda t: t["src"] == "APPROACH"
@@ -230,11 +239,7 @@ def test_pilot_mode_change_mid_approach_ends_it(rig: Rig, vehicle: Sitl) -> None
     """The pilot wins: a flight-mode change (MANUAL → STABILIZE) ends the approach."""
     gcs = vehicle.gcs
     assert gcs is not None
-    gcs.arm()
-    dipd = rig.start_dipd(dipd_config(rig, vehicle, rig.write_script(endless()), arm=False))
-    t_app = approach_start(dipd)
-    wait_until(lambda: any(thrusting(s) for s in gcs.servo_between(t_app)), 10.0,
-               "thrust at the motors")
+    dipd = thrusting_approach(rig, vehicle, arm=False)
     t_mode = time.monotonic()
     gcs.set_mode(STABILIZE)
     t_seen = next(b.t for b in gcs.beats_between(t_mode) if b.mode == STABILIZE)
@@ -252,15 +257,10 @@ def test_pilot_mode_change_mid_approach_ends_it(rig: Rig, vehicle: Sitl) -> None
 def test_lost_topside_is_not_masked_by_dipds_overrides(rig: Rig, vehicle: Sitl) -> None:
     """dipd's overrides come from the GCS id, so they keep ArduSub's GCS failsafe quiet; issue
     10: dipd ends the approach when the topside's own heartbeat is gone, and the failsafe then
-    disarms (``FS_GCS_ENABLE 2``).  Today the vehicle stays armed, approaching, for as long as
-    dipd streams."""
+    disarms (``FS_GCS_ENABLE 2``)."""
     gcs = vehicle.gcs
     assert gcs is not None
-    gcs.arm()
-    dipd = rig.start_dipd(dipd_config(rig, vehicle, rig.write_script(endless()), arm=False))
-    t_app = approach_start(dipd)
-    wait_until(lambda: any(thrusting(s) for s in gcs.servo_between(t_app)), 10.0,
-               "thrust at the motors")
+    dipd = thrusting_approach(rig, vehicle, arm=False)
     # dipd has heard the topside (its heartbeat, forwarded by ArduSub, 1 Hz) before the cut:
     # a ground station never seen is one dipd cannot miss (link.mavlink.require_gcs for that).
     dipd.wait_record(lambda r: r.get("kind") == "link" and r.get("gcs_age_s") is not None,
