@@ -106,14 +106,12 @@ def chunk_data(chunk: Chunk, what: str) -> bytes:
     return data
 
 
-def iter_messages(f: IO[bytes], path: Path,
-                  topics: set[str] | None = None) -> Iterator[tuple[Channel, Message]]:
-    """Every message of an MCAP stream in file order, with its channel, within the limits.
+def iter_records(f: IO[bytes], path: Path) -> Iterator[object]:
+    """Every record of an MCAP stream in file order, chunks opened within the limits.
 
     A file cut short ends the iteration with the error the stream raised (the caller keeps
-    what was read); a limit exceeded is an :class:`InputError`.
+    what was read); a limit exceeded is a :class:`LimitExceeded` naming the file and chunk.
     """
-    channels: dict[int, Channel] = {}
     stream = StreamReader(f, skip_magic=False, emit_chunks=True,
                           record_size_limit=MAX_RECORD_BYTES)
     records = stream.records
@@ -126,45 +124,45 @@ def iter_messages(f: IO[bytes], path: Path,
         except RecordLengthLimitExceeded as exc:
             raise LimitExceeded(f"{path}: a record of {_mib(exc.length)}, over the "
                                 f"{_mib(MAX_RECORD_BYTES)} limit") from None
-        inner: Iterable[object] = (record,)
         if isinstance(record, Chunk):
             n_chunk += 1
             what = f"{path}: chunk {n_chunk}"
             plain = dataclasses.replace(record, compression="", data=chunk_data(record, what))
-            inner = breakup_chunk(plain)
-        for rec in inner:
-            if isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Message):
-                ch = channels.get(rec.channel_id)
-                if ch is not None and (topics is None or ch.topic in topics):
-                    yield ch, rec
+            yield from breakup_chunk(plain)
+        else:
+            yield record
+
+
+def iter_messages(f: IO[bytes], path: Path,
+                  topics: set[str] | None = None) -> Iterator[tuple[Channel, Message]]:
+    """Every message of an MCAP stream in file order, with its channel, within the limits
+    (as :func:`iter_records`)."""
+    channels: dict[int, Channel] = {}
+    for rec in iter_records(f, path):
+        if isinstance(rec, Channel):
+            channels[rec.id] = rec
+        elif isinstance(rec, Message):
+            ch = channels.get(rec.channel_id)
+            if ch is not None and (topics is None or ch.topic in topics):
+                yield ch, rec
 
 
 def check_mcap(path: Path) -> None:
     """Refuse an MCAP file with a record or chunk over the limits, before another reader opens it.
 
-    For readers with no limits of their own (rosbags decompresses a chunk to whatever size it
-    declares, or hides): every chunk is decompressed here within the limits and discarded, one
-    pass at zstd's speed (about 1 GB/s). Damage that is not a limit is left to the real reader,
-    which keeps the messages before it.
+    For readers with no limits of their own (rosbags, and mcap's own summary reader, open a
+    chunk to whatever size it declares, or hides): every chunk is opened here within the limits
+    and discarded, one pass at zstd's speed (about 1 GB/s). Damage that is not a limit is left
+    to the real reader, which keeps the messages before it.
     """
     try:
         f = path.open("rb")
     except OSError:
         return  # the reader names the file and the error
     with f:
-        stream = StreamReader(f, skip_magic=False, emit_chunks=True,
-                              record_size_limit=MAX_RECORD_BYTES)
-        n_chunk = 0
         try:
-            for record in stream.records:
-                if isinstance(record, Chunk):
-                    n_chunk += 1
-                    chunk_data(record, f"{path}: chunk {n_chunk}")
-        except RecordLengthLimitExceeded as exc:
-            raise LimitExceeded(f"{path}: a record of {_mib(exc.length)}, over the "
-                                f"{_mib(MAX_RECORD_BYTES)} limit") from None
+            for _ in iter_records(f, path):
+                pass
         except LimitExceeded:
             raise
         except Exception:  # damage, not a limit: the reader keeps what comes before it

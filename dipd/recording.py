@@ -33,7 +33,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from dipd.bounded_read import check_image, iter_messages
+from dipd.bounded_read import check_image, check_mcap, iter_messages, iter_records
 from dipd.errors import InputError
 from dipd.telemetry import _jsonable
 
@@ -383,7 +383,12 @@ def is_recording(path: Path) -> bool:
 
 
 def recording_info(path: Path) -> tuple[int, float]:
-    """Camera frames in a recording and the rate they were recorded at (for progress, video)."""
+    """Camera frames in a recording and the rate they were recorded at (for progress, video).
+
+    The file is checked against bounded_read's limits first: mcap's own summary reader would
+    open a chunk to whatever size it declares.
+    """
+    check_mcap(path)
     try:
         with path.open("rb") as f:
             summary = make_reader(f).get_summary()
@@ -413,11 +418,10 @@ def _open_input(path: Path) -> IO[bytes]:
 def _stream_camera_rate(path: Path, default: float = 2.0) -> float:
     """The camera channel's recorded rate, from the channel record near the file's start."""
     from mcap.records import Channel
-    from mcap.stream_reader import StreamReader
 
     try:
         with path.open("rb") as f:
-            for record in StreamReader(f, skip_magic=False).records:
+            for record in iter_records(f, path):
                 if isinstance(record, Channel) and record.topic == CAMERA_TOPIC:
                     return float(record.metadata.get("frame_rate", default))
     except Exception:  # what the recording holds is read (and reported) by the frame reader

@@ -427,6 +427,12 @@ def test_chunks_are_decompressed_within_limits(tmp_path) -> None:
     with pytest.raises(InputError, match=rf"hidden.mcap: chunk 1 decompresses to more than the "
                                          rf"{len(one)} bytes it declares"):
         list(read_recording_frames(hidden))
+    # Opening it (its frame count and rate, read before any frame) is bounded too.
+    from dipd.recording import recording_info
+
+    with pytest.raises(InputError, match=r"hidden.mcap: chunk 1 decompresses to more than"):
+        recording_info(hidden)
+    assert recording_info(ok)[1] > 0
     odd = _chunked(tmp_path / "odd.mcap", one, len(one), compression="brotli")
     with pytest.raises(InputError, match="uses compression 'brotli'"):
         list(read_recording_frames(odd))
