@@ -209,6 +209,11 @@ class AreaOfInterest:
     angle: float  # pointing angle, radians in [0, 2π)
     scale: float  # pixel scale relative to the reference frame size
 
+    @property
+    def forearm(self) -> float:
+        """|w − e| in pixels: the diver's own scale, in which objects are searched."""
+        return float(np.hypot(*(self.wrist - self.elbow)))
+
     def contains(self, points: object) -> npt.NDArray[np.bool_]:
         return point_in_triangle(self.vertices, points)
 

@@ -144,7 +144,7 @@ def test_finder_for_replaces_the_variants_finder(monkeypatch: pytest.MonkeyPatch
     arm = rs.RealArm("p.jpg", "right", (50, 150), (80, 150))
     rep = rs.run_real_eval(Config(), tmp_path, arms=(arm,), kinds=("patch",), mirror=False,
                            variants=[("configured", lambda c: c)], progress=False,
-                           finder_for=lambda name, c: Never(c.objects))
+                           finder_for=lambda name, c, scenes: Never(c.objects))
     m = rep["methods"][0]
     assert rep["cases"] > 0 and m["hit"]["n"] == 0
     assert m["placed_declined"]["n"] == rep["cases"] and m["empty_declined"]["n"] == 1

@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -43,13 +42,8 @@ from dipd.config import Config, ObjectsConfig, load_config
 from dipd.eval import realscene as rs
 from dipd.geometry import AreaOfInterest
 from dipd.perception import objects as ob
-from dipd.perception.pose import BlazePose
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _forearm(aoi: AreaOfInterest) -> float:
-    return float(np.hypot(*(aoi.wrist - aoi.elbow)))
 
 
 def _disc_means(image: np.ndarray, centres: np.ndarray, r: float) -> np.ndarray:
@@ -105,7 +99,6 @@ class IdeaFinder(ob.ObjectFinder):
         super().__init__(cfg)
         self.idea = idea
         self.person = person or {}
-        self._desc: np.ndarray | None = None
         self._gray: np.ndarray | None = None
 
     def find(self, frame: np.ndarray, aoi: AreaOfInterest, method: str | None = None,
@@ -117,9 +110,9 @@ class IdeaFinder(ob.ObjectFinder):
                           aoi: AreaOfInterest) -> ob.Keypoints:
         region = self._segmentation(region)
         self._gray = crop
-        forearm = _forearm(aoi)
+        forearm = aoi.forearm
         if self.idea == "forearm-scale SIFT":
-            return self._sift_at(crop, region, forearm / 30.0)
+            return self.keypoints(crop, region, factor=forearm / 30.0)
         if self.idea == "distinctive features":
             return self._distinctive(crop, region, forearm)
         kp = self.keypoints(crop, region)
@@ -139,36 +132,13 @@ class IdeaFinder(ob.ObjectFinder):
         mask[person[region.y0:region.y0 + h, region.x0:region.x0 + w]] = 0
         return dataclasses.replace(region, mask=mask)
 
-    def _sift_at(self, crop: np.ndarray, region: ob.SearchRegion, f: float,
-                 describe: bool = False) -> ob.Keypoints:
-        """SIFT on the crop resized by 1/``f`` (``f`` < 1 enlarges), in frame pixels."""
-        mask = region.mask
-        if f != 1.0:
-            size = (max(1, round(crop.shape[1] / f)), max(1, round(crop.shape[0] / f)))
-            crop = cv2.resize(crop, size, interpolation=cv2.INTER_AREA if f > 1 else
-                              cv2.INTER_LINEAR)
-            mask = cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST)
-        kps = self._sift.detect(crop, mask)
-        if not kps:
-            self._desc = np.zeros((0, 128), np.float32)
-            return ob.Keypoints(np.zeros((0, 2)), np.zeros(0), np.zeros(0))
-        if describe:
-            kps, self._desc = self._sift.compute(crop, kps)
-        fx, fy = region.shape()[1] / crop.shape[1], region.shape()[0] / crop.shape[0]
-        pt = np.array([k.pt for k in kps], dtype=np.float64)
-        xy = np.stack([(pt[:, 0] + 0.5) * fx - 0.5 + region.x0,
-                       (pt[:, 1] + 0.5) * fy - 0.5 + region.y0], axis=1)
-        return ob.Keypoints(xy, np.array([k.response for k in kps], dtype=np.float64),
-                            np.array([k.size for k in kps], dtype=np.float64) * (fx + fy) / 2)
-
     def _distinctive(self, crop: np.ndarray, region: ob.SearchRegion, forearm: float
                      ) -> ob.Keypoints:
-        limit = self.cfg.sift_max_pixels
-        f = max(math.sqrt(crop.size / limit), 1.0) if limit > 0 else 1.0
-        kp = self._sift_at(crop, region, f, describe=True)
-        if len(kp.response) < 2 or self._desc is None:
+        kp = self.keypoints(crop, region, describe=True)
+        if len(kp.response) < 2 or kp.descriptors is None:
             return kp
-        d = self._desc / np.maximum(np.linalg.norm(self._desc, axis=1, keepdims=True), 1e-9)
+        desc = kp.descriptors
+        d = desc / np.maximum(np.linalg.norm(desc, axis=1, keepdims=True), 1e-9)
         dist2 = np.maximum(2.0 - 2.0 * d @ d.T, 0.0)
         r = self.cfg.cluster_radius * forearm
         near = ((kp.xy[:, None, :] - kp.xy[None, :, :]) ** 2).sum(-1) <= r * r
@@ -179,7 +149,7 @@ class IdeaFinder(ob.ObjectFinder):
 
     def pointed_scores(self, cands: list[ob.Candidate], kp: ob.Keypoints, colour: np.ndarray,
                        region: ob.SearchRegion, aoi: AreaOfInterest) -> np.ndarray:
-        forearm = _forearm(aoi)
+        forearm = aoi.forearm
         centres = np.array([c.centre for c in cands])
         local = centres - (region.x0, region.y0)
         strength = np.array([c.strength for c in cands])
@@ -229,17 +199,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     cfg: Config = load_config(args.config)
     ideas = args.only or list(IDEAS)
-    person: dict[int, np.ndarray] = {}
-    attach = rs.attach_poses
-
-    def attach_and_keep_masks(scenes: list[rs.Scene], model: BlazePose, **kw: bool) -> None:
-        attach(scenes, model, **kw)
-        for s in scenes:
-            if s.pose is not None and s.person is not None:
-                person[id(s.pose.landmarks)] = s.person
-
-    rs.attach_poses = attach_and_keep_masks  # the masks by the landmarks they come with
-
     def skeleton(name: str) -> Callable[[Config], Config]:
         keep = name != "person segmentation, not the skeleton"
         return lambda c: dataclasses.replace(
@@ -248,9 +207,12 @@ def main(argv: list[str] | None = None) -> int:
     variants: list[rs.Variant] = [("configured", lambda c: c)]
     variants += [(name, skeleton(name)) for name in ideas]
 
-    def finder_for(name: str, c: Config) -> ob.ObjectFinder:
-        return ob.ObjectFinder(c.objects) if name == "configured" else \
-            IdeaFinder(c.objects, name, person)
+    def finder_for(name: str, c: Config, scenes: list[rs.Scene]) -> ob.ObjectFinder:
+        if name == "configured":
+            return ob.ObjectFinder(c.objects)
+        person = {id(s.pose.landmarks): s.person for s in scenes  # the finder sees landmarks
+                  if s.pose is not None and s.person is not None}
+        return IdeaFinder(c.objects, name, person)
 
     rep = rs.run_real_eval(cfg, args.photos, variants=variants, finder_for=finder_for)
     if args.json:

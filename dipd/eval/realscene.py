@@ -116,11 +116,11 @@ def load_objects(folder: Path = OBJECTS_DIR) -> dict[str, np.ndarray]:
     return out
 
 
-def _mirror(arm: RealArm, img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    w = img.shape[1]
+def _mirrored_arm(arm: RealArm, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """The arm's elbow and wrist on the photo mirrored left to right."""
     flip = np.array([-1.0, 1.0])
-    return (img[:, ::-1].copy(), np.array(arm.elbow) * flip + (w - 1, 0),
-            np.array(arm.wrist) * flip + (w - 1, 0))
+    return (np.array(arm.elbow) * flip + (width - 1, 0),
+            np.array(arm.wrist) * flip + (width - 1, 0))
 
 
 def load_scenes(folder: Path, *, mirror: bool = True,
@@ -130,15 +130,18 @@ def load_scenes(folder: Path, *, mirror: bool = True,
         raise InputError(f"{folder}: no such folder of real photos (../shared/data/real "
                          "beside the repository; see its README)")
     scenes = []
+    photos: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # file: (photo, mirror image)
     for arm in arms or ARMS:
-        path = folder / arm.file
-        img = read_image(path)
+        if arm.file not in photos:  # one array per photo: its pose is then computed once
+            img = read_image(folder / arm.file)
+            photos[arm.file] = (img, img[:, ::-1].copy())
+        img, flipped = photos[arm.file]
         stem = Path(arm.file).stem
         scenes.append(Scene(f"{stem}:{arm.side}", img, np.array(arm.elbow, float),
                             np.array(arm.wrist, float)))
         if mirror:
-            m, e, w = _mirror(arm, img)
-            scenes.append(Scene(f"{stem}:{arm.side}:mirrored", m, e, w))
+            e, w = _mirrored_arm(arm, img.shape[1])
+            scenes.append(Scene(f"{stem}:{arm.side}:mirrored", flipped, e, w))
     return scenes
 
 
@@ -149,16 +152,16 @@ def attach_poses(scenes: list[Scene], model: BlazePose, *, reference_arm: bool =
     figures measure the selection and not the pose; the rest of the body (for leaving the diver
     out of the search) stays dipd's. Without a pose the reference arm alone is used.
     """
-    cache: dict[int, Pose | None] = {}
+    cache: dict[int, tuple[Pose | None, np.ndarray | None]] = {}  # by photo (load_scenes)
     for s in scenes:
         forearm = float(np.hypot(*(s.wrist - s.elbow)))
         key = id(s.image)
         if key not in cache:
             model.reset()
-            cache[key] = model.process(s.image)
-        pose = cache[key]
+            found = model.process(s.image)
+            cache[key] = (found, None if found is None else person_mask(model, s.image, found))
+        pose, s.person = cache[key]
         if pose is not None:
-            s.person = person_mask(model, s.image, pose)
             errs = {}
             for side, (_sh, e, w) in ARM_LANDMARKS.items():
                 errs[side] = max(float(np.hypot(*(pose.xy[e] - s.elbow))),
@@ -321,12 +324,12 @@ def run_real_eval(cfg: Config, photos: Path = DEFAULT_PHOTOS, *,
                   arms: tuple[RealArm, ...] | None = None, kinds: tuple[str, ...] | None = None,
                   variants: list[Variant] | None = None, seed: int = SEED,
                   progress: bool = True,
-                  finder_for: Callable[[str, Config], ObjectFinder] | None = None,
+                  finder_for: Callable[[str, Config, list[Scene]], ObjectFinder] | None = None,
                   ) -> dict[str, Any]:
     """Every variant on every composite; returns the JSON-ready report (docs/eval.md).
 
-    ``finder_for(name, cfg)``: the object finder of the variant called ``name`` in place of
-    dipd's own (tools/selection_ideas.py measures its ideas through it).
+    ``finder_for(name, cfg, scenes)``: the object finder of the variant called ``name`` in
+    place of dipd's own (tools/selection_ideas.py measures its ideas through it).
     """
     t_start = time.perf_counter()
     objects = load_objects(objects_dir)
@@ -344,7 +347,7 @@ def run_real_eval(cfg: Config, photos: Path = DEFAULT_PHOTOS, *,
     pipes = [(name, DipPipeline(make(cfg), pose=held)) for name, make in variants]  # type: ignore[arg-type]
     if finder_for is not None:
         for name, pipe in pipes:
-            pipe.objects = finder_for(name, pipe.cfg)
+            pipe.objects = finder_for(name, pipe.cfg, scenes)
     per: dict[str, list[dict[str, Any]]] = {name: [] for name, _ in pipes}
     object_ms: dict[str, list[float]] = {name: [] for name, _ in pipes}
     for case in tqdm(cases, desc="dipd eval --real", unit="case", disable=not progress,

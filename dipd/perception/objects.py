@@ -79,7 +79,7 @@ def search_region(
     # Sub-pixel polygon (shift=4: coordinates in 1/16 px) so small triangles are not rounded away.
     pts = np.round((aoi.vertices - (x0, y0)) * 16.0).astype(np.int32)
     cv2.fillPoly(mask, [pts], 255, lineType=cv2.LINE_8, shift=4)
-    forearm = float(np.hypot(*(aoi.wrist - aoi.elbow)))
+    forearm = aoi.forearm
     radius = max(cfg.exclusion_radius * aoi.scale, cfg.exclusion_forearm_ratio * forearm)
     hand = np.zeros_like(mask)
     if radius > 0:
@@ -108,6 +108,7 @@ class Keypoints:
     xy: np.ndarray
     response: np.ndarray
     size: np.ndarray
+    descriptors: np.ndarray | None = None  # (N, 128), only when asked for
 
 
 @dataclass(frozen=True)
@@ -185,7 +186,7 @@ def distance_forearms(aoi: AreaOfInterest, points: np.ndarray) -> np.ndarray:
     ring at distance k is k times longer: dividing by it stops the triangle's wide far end,
     which merely holds more pixels and so more clutter, from winning for its size.
     """
-    forearm = max(float(np.hypot(*(aoi.wrist - aoi.elbow))), 1e-9)
+    forearm = max(aoi.forearm, 1e-9)
     d = np.asarray(points, dtype=np.float64).reshape(-1, 2) - aoi.wrist
     return np.maximum(np.hypot(d[:, 0], d[:, 1]) / forearm, 1.0)
 
@@ -231,9 +232,9 @@ def exclude_body(region: SearchRegion, landmarks: np.ndarray, aoi: AreaOfInteres
                  width_forearms: float) -> SearchRegion:
     """``region`` without the diver's body (see :func:`body_mask`)."""
     lm = np.asarray(landmarks)
-    if lm.ndim != 2 or lm.shape[0] < 29 or lm.shape[1] < 4:
+    if lm.ndim != 2 or lm.shape[0] < 33 or lm.shape[1] < 4:
         raise ValueError(f"expected BlazePose landmarks (33 × ≥ 4), got shape {lm.shape}")
-    forearm = float(np.hypot(*(aoi.wrist - aoi.elbow)))
+    forearm = aoi.forearm
     body = body_mask(lm, region.shape(), region.x0, region.y0, width_forearms * forearm)
     mask = region.mask.copy()
     mask[body > 0] = 0
@@ -321,26 +322,38 @@ class ObjectFinder:
             return self._canny_target(crop, region, aoi)
         raise ValueError(f"unknown object method {method!r} (pointed, sift or canny)")
 
-    def keypoints(self, crop: np.ndarray, region: SearchRegion) -> Keypoints:
-        """SIFT keypoints under the region's mask, in frame pixels (crop shrunk if large)."""
+    def keypoints(self, crop: np.ndarray, region: SearchRegion, factor: float | None = None,
+                  describe: bool = False) -> Keypoints:
+        """SIFT keypoints under the region's mask, in frame pixels.
+
+        The crop is resized by 1/``factor`` first; by default it is only shrunk, to
+        ``sift_max_pixels``. ``describe``: with the SIFT descriptors too.
+        """
         mask = region.mask
-        limit = self.cfg.sift_max_pixels
-        f = math.sqrt(crop.size / limit) if limit > 0 else 1.0
-        if f > 1.0:
-            size = (max(1, round(crop.shape[1] / f)), max(1, round(crop.shape[0] / f)))
-            crop = cv2.resize(crop, size, interpolation=cv2.INTER_AREA)
+        if factor is None:
+            limit = self.cfg.sift_max_pixels
+            factor = max(math.sqrt(crop.size / limit), 1.0) if limit > 0 else 1.0
+        if factor != 1.0:
+            size = (max(1, round(crop.shape[1] / factor)), max(1, round(crop.shape[0] / factor)))
+            crop = cv2.resize(crop, size, interpolation=cv2.INTER_AREA if factor > 1.0 else
+                              cv2.INTER_LINEAR)
             mask = cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST)
         kps = self._sift.detect(crop, mask)
         fx = region.shape()[1] / crop.shape[1]
         fy = region.shape()[0] / crop.shape[0]
         if not kps:
-            return Keypoints(np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+            return Keypoints(np.zeros((0, 2)), np.zeros(0), np.zeros(0),
+                             np.zeros((0, 128), np.float32) if describe else None)
+        desc = None
+        if describe:
+            kps, desc = self._sift.compute(crop, kps)
         pt = np.array([k.pt for k in kps], dtype=np.float64)
         # Pixel centres: x_full = (x_small + 0.5)·f − 0.5.
         xy = np.stack([(pt[:, 0] + 0.5) * fx - 0.5 + region.x0,
                        (pt[:, 1] + 0.5) * fy - 0.5 + region.y0], axis=1)
         return Keypoints(xy, np.array([k.response for k in kps], dtype=np.float64),
-                         np.array([k.size for k in kps], dtype=np.float64) * (fx + fy) / 2.0)
+                         np.array([k.size for k in kps], dtype=np.float64) * (fx + fy) / 2.0,
+                         desc)
 
     def _sift_target(
         self, crop: np.ndarray, region: SearchRegion, aoi: AreaOfInterest, w: int, h: int
@@ -385,7 +398,7 @@ class ObjectFinder:
     def pointed_candidates(self, kp: Keypoints, aoi: AreaOfInterest) -> list[Candidate]:
         """Clusters of keypoints (objects), or each keypoint alone."""
         if self.cfg.candidates == "clusters":
-            forearm = float(np.hypot(*(aoi.wrist - aoi.elbow)))
+            forearm = aoi.forearm
             return cluster_keypoints(kp, self.cfg.cluster_radius * forearm)
         return [Candidate(p, float(r), (p[0] - s / 2, p[1] - s / 2, s, s))
                 for p, r, s in zip(kp.xy, kp.response, kp.size, strict=True)]
@@ -401,7 +414,7 @@ class ObjectFinder:
         if cfg.distance_prior:
             score = score / distance_forearms(aoi, centres)
         if cfg.contrast:
-            forearm = float(np.hypot(*(aoi.wrist - aoi.elbow)))
+            forearm = aoi.forearm
             score = score * local_contrast(colour, centres - (region.x0, region.y0),
                                            cfg.contrast_radius * forearm)
         return score
