@@ -351,7 +351,7 @@ def _cmd_eval(args: argparse.Namespace, cfg: Config) -> int:
         kinds = tuple(k for k in (args.objects or "").split(",") if k) or None
         rep = run_real_eval(cfg, args.real, model_pose=args.model_pose, kinds=kinds,
                             mirror=not args.no_mirror, seed=args.seed,
-                            progress=not args.no_progress)
+                            progress=_progress(args))
         if args.out:
             try:
                 args.out.mkdir(parents=True, exist_ok=True)
@@ -535,9 +535,8 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "plot":  # needs no configuration
         from dipd.plot import plot_main
 
-        # Today's stdout, not the one bound as plot_main's default when it was first imported.
         return plot_main(args.recording, args.out or Path("out") / "plot" /
-                         args.recording.stem, fmt=args.fmt, out=sys.stdout)
+                         args.recording.stem, fmt=args.fmt)
     if args.command == "doctor":  # it reports configuration errors itself (exit 2)
         from dipd.doctor import doctor_main
 

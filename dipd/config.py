@@ -1006,15 +1006,14 @@ def _cross_checks(cfg: Config, v: _Validator, root: yaml.Node | None) -> None:
         failsafe = "link.mavlink.pilot_timeout_s"
     else:
         failsafe_ms, failsafe = cfg.link.can.esc_timeout_ms, "link.can.esc_timeout_ms"
-    if failsafe_ms is not None:
-        check(period_ms * 3 <= failsafe_ms, ("link", "rate_hz"),
-              f"{cfg.link.rate_hz} Hz streams every {period_ms:.0f} ms: at least three "
-              f"setpoints must fit in the board's failsafe {failsafe} ({failsafe_ms:.0f} ms)")
-        for key in ("frame_timeout_ms", "perception_deadline_ms", "stream_timeout_ms"):
-            val = getattr(cfg.watchdog, key)
-            check(val < failsafe_ms, ("watchdog", key),
-                  f"{val} ms is not shorter than the board's failsafe {failsafe} "
-                  f"({failsafe_ms:.0f} ms): dipd must go neutral before the board has to")
+    check(period_ms * 3 <= failsafe_ms, ("link", "rate_hz"),
+          f"{cfg.link.rate_hz} Hz streams every {period_ms:.0f} ms: at least three "
+          f"setpoints must fit in the board's failsafe {failsafe} ({failsafe_ms:.0f} ms)")
+    for key in ("frame_timeout_ms", "perception_deadline_ms", "stream_timeout_ms"):
+        val = getattr(cfg.watchdog, key)
+        check(val < failsafe_ms, ("watchdog", key),
+              f"{val} ms is not shorter than the board's failsafe {failsafe} "
+              f"({failsafe_ms:.0f} ms): dipd must go neutral before the board has to")
     check(cfg.link.type != "mavlink" or cfg.link.health_timeout_ms >= 1500,
           ("link", "health_timeout_ms"),
           f"{cfg.link.health_timeout_ms} ms: ArduSub heartbeats at 1 Hz, so a mavlink link "

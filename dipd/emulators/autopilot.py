@@ -80,7 +80,6 @@ class AutopilotSimConfig:
     gcs_param: str = "SYSID_MYGCS"  # MAV_GCS_SYSID on ArduSub 4.6+ / master
 
 
-_PARAM_NAMES = ("FS_PILOT_INPUT", "FS_PILOT_TIMEOUT", "RC_OVERRIDE_TIME")
 
 
 class _Buffer:

@@ -69,10 +69,11 @@ def check_format(fmt: str) -> str:
 
 def save(fig: Figure, stem: Path, fmt: str = "png") -> Path:
     """Write ``fig`` to ``stem.<fmt>``; a file that cannot be written is an OutputError."""
-    path = stem.with_name(f"{stem.name}.{check_format(fmt)}")
-    meta: dict[str, Any] = {"Software": "dipd"} if fmt == "png" else {}
+    f = check_format(fmt)
+    path = stem.with_name(f"{stem.name}.{f}")
+    meta: dict[str, Any] = {"Software": "dipd"} if f == "png" else {}
     try:
-        fig.savefig(path, format=check_format(fmt), dpi=DPI, metadata=meta or None)
+        fig.savefig(path, format=f, dpi=DPI, metadata=meta or None)
     except OSError as exc:
         raise OutputError(f"{path}: cannot write the plot ({exc.strerror or exc})") from None
     return path

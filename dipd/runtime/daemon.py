@@ -328,7 +328,8 @@ class Daemon:
                 self.stats.frames += 1
                 self._last_frame_t = frame.t
                 self._last_frame_wall = self.clock()
-                self._frozen.add(frame.image, last)
+                if self.cfg.watchdog.frozen_frame_ms:  # off: no thumbnails to make
+                    self._frozen.add(frame.image, last)
                 self._slot.put(frame)
             except EndOfStream:
                 log.info("camera %s: end of stream", self.camera.name)

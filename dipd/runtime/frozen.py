@@ -15,7 +15,7 @@ import threading
 import cv2
 import numpy as np
 
-THUMB = (64, 48)  # enough to see motion and noise, cheap (about 0.1 ms a frame)
+THUMB = (64, 48)  # enough to see motion and noise; about 0.8 ms a 640×480 frame on 2 cores
 
 
 class FrozenFrames:
