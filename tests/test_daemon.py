@@ -364,39 +364,37 @@ def test_autopilot_link_without_arming_streams_only_while_in_control(worker_fact
 
 
 class _ReleaseFailsOnceLink(_RecordingLink):
-    """An autopilot link whose first hand-back to the pilot (on the stream thread) fails."""
+    """An autopilot link whose first hand-back to the pilot fails (a cable pulled then)."""
 
     def __init__(self, cfg) -> None:
         super().__init__(cfg)
-        self.releases: list[tuple[str, bool]] = []  # (thread, went out)
+        self.releases: list[bool] = []  # went out
         self.outputs_at_release: list[tuple[float, float, float]] = []
 
     def release(self) -> None:
-        thread = threading.current_thread().name
-        if thread == "dipd-stream" and not self.releases:
-            self.releases.append((thread, False))
+        if not self.releases:
+            self.releases.append(False)
             raise LinkError("fake link: write failed: cable pulled during the release")
-        self.releases.append((thread, True))
+        self.releases.append(True)
         self.outputs_at_release.append(self.current_outputs())
-        if thread == "dipd-stream" and self.daemon is not None:
-            self.daemon.request_stop("test: released")
 
 
-@pytest.mark.timeout(120)
-def test_a_failed_hand_back_to_the_pilot_is_tried_again(worker_factory, tmp_path) -> None:
-    """Neutral and the release that end dipd's control are retried on the next ticks when the
+def test_a_failed_hand_back_to_the_pilot_is_tried_again(worker_factory) -> None:
+    """Neutral and the release that end dipd's control are retried on the next tick when the
     link fails under them: an autopilot link sends nothing else while idle."""
-    cfg = sim_config(missions=0)
+    cfg = sim_config()
     cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, type="mavlink"))
     link = _ReleaseFailsOnceLink(cfg.link)
-    cam = make_camera(cfg.camera, thrust=link.current_setpoint)
-    daemon = Daemon(cfg, cam, link, worker=worker_factory(cfg), telemetry=Telemetry(None))
-    link.daemon = daemon
-    run(daemon, stop_after=100)
-    assert daemon.stats.outcomes[:1] == ["arrived"]
-    assert link.releases[0] == ("dipd-stream", False)
-    assert ("dipd-stream", True) in link.releases, link.releases  # not left to the stop
-    assert link.outputs_at_release[0] == (0, 0, 0)  # neutral went out before the release
+    link.open()
+    daemon = Daemon(cfg, make_camera(cfg.camera), link, worker=worker_factory(cfg),
+                    telemetry=Telemetry(None))
+    daemon._in_control = True  # an approach has just ended and its neutral tail is over
+    daemon._control_until = 0.0
+    period = 1.0 / cfg.link.rate_hz
+    for k in range(3):
+        daemon._tick(100.0 + k * period, 100.0 + k * period)
+    assert link.releases == [False, True]  # tried again on the next tick, then never again
+    assert link.outputs_at_release == [(0, 0, 0)]  # neutral went out before the release
 
 
 @pytest.mark.timeout(60)
