@@ -164,7 +164,7 @@ camera:
   loop: false
   reopen_backoff_s: 0.5       # a lost camera is reopened after 0.5 s, 1 s, 2 s … up to the max
   reopen_backoff_max_s: 5.0
-  allow_simulated_with_real_link: false  # sim/script camera driving real thrusters: benches only
+  allow_simulated_with_real_link: false  # sim/script/file camera driving real thrusters: benches only
 
 link:                         # the thrusters
   type: mavlink               # the real LoCO: ArduSub on a Pixhawk. fake, serial, mavlink, can
@@ -193,7 +193,7 @@ link:                         # the thrusters
     pilot_timeout_s: 3.0      # ArduSub's FS_PILOT_TIMEOUT
     arm: false                # the pilot arms; dipd thrusts only while the heartbeat says armed
     allowed_modes: [19, 0, 2]  # MANUAL, STABILIZE, ALT_HOLD; a mode change ends an approach
-    pilot_input_threshold: 0.1  # MANUAL_CONTROL stick deflection that is pilot input
+    pilot_input_threshold: 0.1  # MANUAL_CONTROL stick deflection that is pilot input (< 0.5)
     pilot_holdoff_s: 10.0     # after a takeover: no mission until the sticks rest this long
     gcs_timeout_s: 2.5        # a ground station seen, then silent this long → the approach ends
     require_gcs: false        # true: never approach without a ground station (tethered)
@@ -219,7 +219,8 @@ watchdog:                     # every watchdog ends in neutral thrust
   frame_timeout_ms: 400       # no frame → neutral, IDLE, camera reopened (< the board's failsafe)
   perception_deadline_ms: 300 # older observations are never used for control
   loop_overrun_ms: 10.0
-  stream_timeout_ms: 250      # no setpoint tick this long → fault (< the board's failsafe)
+  stream_timeout_ms: 250      # no setpoint tick this long → fault (< the board's failsafe,
+                              # >= 1/link.rate_hz + 150 ms)
   frozen_frame_ms: 1500       # the same picture this long → camera fault: neutral, IDLE (0 = off)
   frozen_frame_diff: 0.02     # ... grey levels of mean difference that still count as the same
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import os
 import types
 import typing
@@ -24,6 +25,13 @@ import yaml
 
 DEFAULT_CONFIG_PATH = Path("/etc/dipd/dipd.yaml")
 CONFIG_ENV = "DIPD_CONFIG"
+# MANUAL_CONTROL's throttle (z, 0..1000) is measured from its centre, 500: full throttle is 0.5
+# of full scale, so a pilot_input_threshold must stay below that for every stick to count.
+PILOT_INPUT_THRESHOLD_BELOW = 0.5
+# How late a setpoint tick may come on a loaded 2-core computer whose stream is alive: gaps of
+# one period plus up to 121 ms were measured here (104–171 ms at 20 Hz), so the stream watchdog
+# must allow one period plus this before it calls the stream dead.
+STREAM_LATENESS_MS = 150
 
 
 def _f(default: Any, doc: str, **bounds: Any) -> Any:
@@ -474,8 +482,9 @@ class CameraConfig:
                                      max=60.0)
     allow_simulated_with_real_link: bool = _f(
         False,
-        "let a sim or script camera drive a real link (serial, mavlink, can): bench and SITL "
-        "tests only; the thrusters then follow a drawn scene",
+        "let a sim, script or file camera drive a real link (serial, mavlink, can): bench and "
+        "SITL tests only; the thrusters then follow a drawn scene or a recorded video, not "
+        "what is in front of the vehicle",
     )
 
 
@@ -542,8 +551,10 @@ class MavlinkLinkConfig:
     pilot_input_threshold: float = _f(
         0.1,
         "a MANUAL_CONTROL from the ground station with a stick deflected more than this "
-        "fraction of full scale (or any button) is pilot input: the approach ends",
-        gt=0.0, max=1.0,
+        "fraction of full scale (or any button) is pilot input: the approach ends. Below 0.5: "
+        "throttle (z) is measured from its centre, 500 of 1000, so a full throttle stick "
+        "reaches 0.5 and a threshold of 0.5 or more would never see it",
+        gt=0.0, lt=PILOT_INPUT_THRESHOLD_BELOW,
     )
     pilot_holdoff_s: float = _f(
         10.0,
@@ -657,8 +668,9 @@ class WatchdogConfig:
     stream_timeout_ms: int = _f(
         250,
         "no setpoint tick for this long is a fault (safe stop, exit 1); shorter than the far "
-        "end's failsafe. Two periods (100 ms at 20 Hz) is missed by a loaded 2-core computer "
-        "whose stream is alive: 104–171 ms gaps were measured here under load",
+        "end's failsafe, and at least one setpoint period (1/link.rate_hz) plus 150 ms: two "
+        "periods (100 ms at 20 Hz) is missed by a loaded 2-core computer whose stream is "
+        "alive (104–171 ms gaps were measured here under load)",
         min=20, max=5000,
     )
     frozen_frame_ms: int = _f(
@@ -918,10 +930,10 @@ class _Validator:
     def check_bounds(
         self, node: yaml.Node, path: str, value: float, meta: typing.Mapping[str, Any]
     ) -> tuple[bool, Any]:
-        lo, hi, gt = meta.get("min"), meta.get("max"), meta.get("gt")
+        lo, hi, gt, lt = meta.get("min"), meta.get("max"), meta.get("gt"), meta.get("lt")
         if (lo is not None and value < lo) or (hi is not None and value > hi) or (
             gt is not None and value <= gt
-        ):
+        ) or (lt is not None and value >= lt):
             parts = []
             if gt is not None:
                 parts.append(f"> {gt}")
@@ -929,6 +941,8 @@ class _Validator:
                 parts.append(f">= {lo}")
             if hi is not None:
                 parts.append(f"<= {hi}")
+            if lt is not None:
+                parts.append(f"< {lt}")
             self.error(node, path, f"{value!r} is out of range (allowed: {' and '.join(parts)})")
             return False, None
         return True, value
@@ -1009,6 +1023,15 @@ def _cross_checks(cfg: Config, v: _Validator, root: yaml.Node | None) -> None:
     check(period_ms * 3 <= failsafe_ms, ("link", "rate_hz"),
           f"{cfg.link.rate_hz} Hz streams every {period_ms:.0f} ms: at least three "
           f"setpoints must fit in the board's failsafe {failsafe} ({failsafe_ms:.0f} ms)")
+    stream_ms = cfg.watchdog.stream_timeout_ms
+    if stream_ms < period_ms + STREAM_LATENESS_MS:
+        # Left at its default, the line to point at is the rate that made it too short.
+        node = _find(root, ("watchdog", "stream_timeout_ms")) or _find(root, ("link", "rate_hz"))
+        v.error(node, "watchdog.stream_timeout_ms",
+                f"{stream_ms} ms would call a live stream dead: link.rate_hz "
+                f"{cfg.link.rate_hz:g} ticks every {period_ms:.0f} ms and a loaded computer can "
+                f"be {STREAM_LATENESS_MS} ms late, so give at least "
+                f"{math.ceil(period_ms + STREAM_LATENESS_MS)} ms (or raise link.rate_hz)")
     for key in ("frame_timeout_ms", "perception_deadline_ms", "stream_timeout_ms"):
         val = getattr(cfg.watchdog, key)
         check(val < failsafe_ms, ("watchdog", key),
@@ -1045,11 +1068,12 @@ def _cross_checks(cfg: Config, v: _Validator, root: yaml.Node | None) -> None:
             break
     check(bool(m.allowed_modes), ("link", "mavlink", "allowed_modes"),
           "name at least one ArduSub mode in which dipd may thrust (19 = MANUAL)")
-    simulated = cfg.camera.source in ("sim", "script")
-    check(not simulated or cfg.link.type == "fake" or cfg.camera.allow_simulated_with_real_link,
+    scene = {"sim": "a drawn scene", "script": "a drawn scene",
+             "file": "a recorded video"}.get(cfg.camera.source)
+    check(scene is None or cfg.link.type == "fake" or cfg.camera.allow_simulated_with_real_link,
           ("camera", "source"),
           f"a {cfg.camera.source} camera with a {cfg.link.type} link would drive real thrusters "
-          "from a drawn scene: use link.type fake, or set "
+          f"from {scene}: use link.type fake, or set "
           "camera.allow_simulated_with_real_link: true for a bench or SITL test")
     providers = cfg.pose.runtime.providers
     bad = [p for p in providers if not p.endswith("ExecutionProvider")]

@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from dipd.cli import main
 from dipd.config import Config, ConfigError, field_docs, load_config, parse_config
+from dipd.links.mavlink import is_pilot_input
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -160,3 +165,90 @@ def test_a_simulated_camera_with_a_real_link_needs_the_explicit_allowance() -> N
 
 def test_the_pilot_arms_by_default() -> None:
     assert Config().link.mavlink.arm is False
+
+
+# ---------------------------------------------------------------- configs that cannot run unsafe
+
+
+@pytest.mark.parametrize("link", ["mavlink", "serial", "can"])
+def test_a_recorded_video_with_a_real_link_needs_the_allowance(link: str) -> None:
+    # A video loops forever: the thrusters would follow last week's dive, not the water ahead.
+    text = f"link:\n  type: {link}\ncamera:\n  source: file\n  path: dive.mp4\n  loop: true\n"
+    with pytest.raises(ConfigError) as info:
+        parse_config(text, "v.yaml")
+    (issue,) = [i for i in info.value.issues if i.key == "camera.source"]
+    assert issue.line == 4 and "from a recorded video" in issue.message
+    assert "allow_simulated_with_real_link: true" in issue.message
+    allowed = text + "  allow_simulated_with_real_link: true\n"
+    assert parse_config(allowed).camera.source == "file"
+    fake = "link:\n  type: fake\ncamera:\n  source: file\n  path: dive.mp4\n"
+    assert parse_config(fake).camera.source == "file"
+
+
+def _full_sticks() -> list[SimpleNamespace]:
+    """MANUAL_CONTROL at full deflection on one axis each, the others centred (z: 500)."""
+    centre = {"x": 0, "y": 0, "z": 500, "r": 0, "buttons": 0}
+    return [SimpleNamespace(**{**centre, axis: value})
+            for axis, value in (("x", 1000), ("x", -1000), ("y", 1000), ("y", -1000),
+                                ("r", 1000), ("r", -1000), ("z", 1000), ("z", 0))]
+
+
+def _threshold(value: float) -> float:
+    text = f"link:\n  mavlink:\n    pilot_input_threshold: {value!r}\n"
+    return parse_config(text).link.mavlink.pilot_input_threshold
+
+
+@given(st.floats(min_value=0.0, max_value=1.0, exclude_min=True))
+def test_every_allowed_pilot_input_threshold_is_exceeded_by_a_full_stick(value: float) -> None:
+    try:
+        threshold = _threshold(value)
+    except ConfigError as exc:
+        assert value >= 0.5 and "< 0.5" in str(exc)
+        return
+    for msg in _full_sticks():
+        assert is_pilot_input(msg, threshold), (threshold, msg)
+    assert not is_pilot_input(SimpleNamespace(x=0, y=0, z=500, r=0, buttons=0), threshold)
+
+
+@pytest.mark.parametrize("value", [0.0, 0.5, 1.0])
+def test_pilot_input_thresholds_no_stick_can_pass_are_refused(value: float) -> None:
+    msg = _problem(f"link:\n  mavlink:\n    pilot_input_threshold: {value}\n")
+    assert "t.yaml:3: link.mavlink.pilot_input_threshold" in msg and "> 0.0 and < 0.5" in msg
+
+
+def test_the_bounds_of_pilot_input_threshold_both_see_every_full_stick() -> None:
+    for bound in (math.nextafter(0.0, 1.0), math.nextafter(0.5, 0.0)):
+        threshold = _threshold(bound)
+        assert all(is_pilot_input(m, threshold) for m in _full_sticks())
+
+
+@pytest.mark.parametrize(("rate", "timeout", "ok"), [
+    (3, 250, False),  # the issue's case: a 333 ms period against 250 ms faulted at once
+    (5, 250, False),
+    (10, 250, True),  # 100 ms + 150 ms: the bound itself
+    (3, 484, True),
+    (3, 483, False),
+    (20, 199, False),
+    (20, 200, True),
+])
+def test_the_stream_watchdog_leaves_room_for_one_late_period(rate: float, timeout: int,
+                                                             ok: bool) -> None:
+    text = (f"link:\n  type: serial\n  rate_hz: {rate}\n  serial:\n    board_timeout_ms: 2000\n"
+            f"watchdog:\n  stream_timeout_ms: {timeout}\n")
+    if ok:
+        assert parse_config(text).watchdog.stream_timeout_ms == timeout
+        return
+    msg = _problem(text)
+    assert "t.yaml:7: watchdog.stream_timeout_ms" in msg and "at least" in msg
+    assert f"link.rate_hz {rate:g}" in msg
+
+
+def test_check_config_refuses_a_stream_timeout_below_the_period(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "slow.yaml"
+    bad.write_text("link:\n  type: serial\n  rate_hz: 3\n  serial:\n    board_timeout_ms: 2000\n")
+    assert main(["check-config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    # The key left at its default: the line is the rate's, which made it too short.
+    assert f"{bad}:3: watchdog.stream_timeout_ms: 250 ms would call a live stream dead" in err
+    assert "at least 484 ms" in err
