@@ -2,10 +2,11 @@
 
 A recording copied off a vehicle, or sent by a colleague, is input from outside: a crafted MCAP
 chunk can declare (or hide, behind a high compression ratio) gigabytes of data, and a 200-byte
-JPEG can declare a 60000 × 60000 frame that OpenCV would try to allocate.  Here every chunk is
-decompressed against a limit and every image's declared size is read from its header before it
-is decoded; anything over a limit is an :class:`~dipd.errors.InputError` that names the file
-and the message, never a swap storm or the OOM killer.
+JPEG can declare a 60000 × 60000 frame that OpenCV would try to allocate (a plain image given to
+``dipd replay`` is held to the same limit: :func:`dipd.sources.files.read_image`).  Here every
+chunk is decompressed against a limit and every image's declared size is read from its header
+before it is decoded; anything over a limit is an :class:`~dipd.errors.InputError` that names
+the file and the message, never a swap storm or the OOM killer.
 
 The limits are far above anything dipd writes (chunks of 256 kB, camera frames of a few MP).
 """
@@ -246,10 +247,21 @@ def check_ros1_bag(path: Path) -> None:
 
 
 def image_size(data: bytes) -> tuple[int, int] | None:
-    """(width, height) from a JPEG's or PNG's header; None for another or unreadable format."""
+    """(width, height) from an image's header; None for another or unreadable format.
+
+    JPEG and PNG (what recordings and bags carry), and BMP, TIFF, WebP and PNM: every format a
+    plain image given to ``dipd replay`` may be in (``IMAGE_SUFFIXES``).
+    """
     if data.startswith(_PNG) and len(data) >= 24 and data[12:16] == b"IHDR":
         w, h = struct.unpack(">II", data[16:24])
         return w, h
+    for reader in (_bmp_size, _tiff_size, _webp_size, _pnm_size):
+        try:
+            size = reader(data)
+        except (struct.error, ValueError, IndexError):  # a header cut short
+            return None
+        if size is not None:
+            return size
     if not data.startswith(b"\xff\xd8"):
         return None
     i = 2
@@ -270,6 +282,62 @@ def image_size(data: bytes) -> tuple[int, int] | None:
         if marker == 0xDA:  # start of scan before any frame header
             return None
         i += 2 + length
+    return None
+
+
+def _bmp_size(data: bytes) -> tuple[int, int] | None:
+    if not data.startswith(b"BM") or len(data) < 26:
+        return None
+    (header,) = struct.unpack("<I", data[14:18])
+    if header == 12:  # BITMAPCOREHEADER: 16-bit sizes
+        return struct.unpack("<HH", data[18:22])
+    w, h = struct.unpack("<ii", data[18:26])
+    return abs(w), abs(h)  # a negative height is a top-down bitmap
+
+
+def _tiff_size(data: bytes) -> tuple[int, int] | None:
+    """The first page's size (what OpenCV decodes), from its IFD's ImageWidth/ImageLength."""
+    order = {b"II*\0": "<", b"MM\0*": ">"}.get(data[:4])
+    if order is None:
+        return None
+    (ifd,) = struct.unpack(order + "I", data[4:8])
+    (count,) = struct.unpack(order + "H", data[ifd:ifd + 2])
+    found: dict[int, int] = {}
+    for n in range(count):
+        entry = data[ifd + 2 + 12 * n:ifd + 14 + 12 * n]
+        tag, kind = struct.unpack(order + "HH", entry[:4])
+        if tag in (256, 257):  # ImageWidth, ImageLength: SHORT (3) or LONG (4)
+            fmt = order + ("H" if kind == 3 else "I")
+            found[tag] = struct.unpack(fmt, entry[8:8 + struct.calcsize(fmt)])[0]
+    return (found[256], found[257]) if len(found) == 2 else None
+
+
+def _webp_size(data: bytes) -> tuple[int, int] | None:
+    if data[:4] != b"RIFF" or data[8:12] != b"WEBP" or len(data) < 30:
+        return None
+    chunk = data[12:16]
+    if chunk == b"VP8X":  # extended: 24-bit width − 1 and height − 1
+        return (int.from_bytes(data[24:27], "little") + 1,
+                int.from_bytes(data[27:30], "little") + 1)
+    if chunk == b"VP8L":  # lossless: 14-bit width − 1 and height − 1 after the signature byte
+        (bits,) = struct.unpack("<I", data[21:25])
+        return (bits & 0x3FFF) + 1, ((bits >> 14) & 0x3FFF) + 1
+    if chunk == b"VP8 ":  # lossy: 14-bit sizes after the frame tag and start code
+        w, h = struct.unpack("<HH", data[26:30])
+        return w & 0x3FFF, h & 0x3FFF
+    return None
+
+
+def _pnm_size(data: bytes) -> tuple[int, int] | None:
+    """P1–P6: magic, then width and height as text, with ``#`` comments between."""
+    if len(data) < 3 or data[0] != ord("P") or data[1] not in b"123456":
+        return None
+    numbers: list[int] = []
+    for line in data[2:1024].split(b"\n"):
+        for word in line.split(b"#", 1)[0].split():
+            numbers.append(int(word))
+            if len(numbers) == 2:
+                return numbers[0], numbers[1]
     return None
 
 

@@ -4,19 +4,25 @@ from __future__ import annotations
 
 import json
 import shutil
+import struct
+import zlib
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
+from dipd.bounded_read import image_size
 from dipd.cli import main
 from dipd.config import Config
+from dipd.errors import InputError
 from dipd.perception.dip import DipPipeline
 from dipd.perception.models import default_models_dir
 from dipd.replay import run_replay
 from dipd.sources import files
-from dipd.sources.files import BadFrame, FileSource, Frame
+from dipd.sources.files import BadFrame, FileSource, Frame, read_image
 
 DATA = Path(__file__).resolve().parent / "data"
 
@@ -252,3 +258,73 @@ def test_replay_names_a_telemetry_line_that_is_not_a_record(tmp_path, capsys, li
     assert main(["replay", str(tel), "--out", str(tmp_path / "o")]) == 1
     err = capsys.readouterr().err
     assert says in err and err.count("\n") == 1
+
+
+def _blank_png(path: Path, width: int, height: int) -> Path:
+    """A valid grey PNG of ``width`` × ``height`` zeros, compressed row by row (a few kB)."""
+    z = zlib.compressobj(9)
+    row = b"\0" * (width + 1)  # filter byte, then the pixels
+    data = b"".join(z.compress(row) for _ in range(height)) + z.flush()
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(
+            ">I", zlib.crc32(kind + body))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", data)
+                     + chunk(b"IEND", b""))
+    return path
+
+
+def test_a_plain_image_over_the_pixel_limit_is_refused_before_decoding(tmp_path, capsys,
+                                                                       monkeypatch) -> None:
+    # 8200 × 8200 (67.2 MP, 200 MB as BGR) in a file of about 64 kB: over the 67.1 MP limit.
+    bomb = _blank_png(tmp_path / "bomb.png", 8200, 8200)
+    assert bomb.stat().st_size < 100_000
+    decoded: list[int] = []
+    real = cv2.imdecode
+    monkeypatch.setattr(files.cv2, "imdecode", lambda *a: decoded.append(1) or real(*a))
+    with pytest.raises(InputError, match=r"bomb\.png: a 8200x8200 image \(67 MP\), over the 67 "
+                                         r"MP limit"):
+        FileSource(bomb)
+    assert main(["replay", str(bomb), "--out", str(tmp_path / "o"), "--no-progress"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(bomb) in err[0] and "over the 67 MP limit" in err[0], err
+    assert not decoded  # refused from the header: nothing was decoded
+    small = _blank_png(tmp_path / "small.png", 64, 48)
+    assert read_image(small).shape == (48, 64, 3)
+
+
+@pytest.mark.parametrize("ext", [".png", ".jpg", ".bmp", ".tif", ".webp", ".ppm"])
+def test_every_image_format_replay_takes_declares_its_size(tmp_path, ext) -> None:
+    path = tmp_path / f"img{ext}"
+    assert cv2.imwrite(str(path), np.full((37, 53, 3), 99, np.uint8))
+    assert image_size(path.read_bytes()) == (53, 37)
+    assert read_image(path).shape == (37, 53, 3)
+
+
+@pytest.mark.parametrize(("ext", "params"), [
+    (".webp", [cv2.IMWRITE_WEBP_QUALITY, 101]),  # lossless: the VP8L header
+    (".webp", [cv2.IMWRITE_WEBP_QUALITY, 50]),  # lossy: VP8
+    (".tif", [cv2.IMWRITE_TIFF_COMPRESSION, 1]),
+    (".jpg", [cv2.IMWRITE_JPEG_PROGRESSIVE, 1]),
+])
+def test_image_headers_in_their_variants(tmp_path, ext, params) -> None:
+    path = tmp_path / f"v{ext}"
+    assert cv2.imwrite(str(path), np.full((21, 300, 3), 7, np.uint8), params)
+    assert image_size(path.read_bytes()) == (300, 21)
+
+
+def test_an_image_with_no_size_in_its_header_is_not_decoded(tmp_path) -> None:
+    path = tmp_path / "odd.png"
+    path.write_bytes(b"P9 not a header at all")
+    with pytest.raises(InputError, match=r"odd\.png: not a readable image"):
+        read_image(path)
+
+
+@given(st.sampled_from([b"", b"BM", b"II*\0", b"MM\0*", b"RIFF\0\0\0\0WEBPVP8X",
+                        b"RIFF\0\0\0\0WEBPVP8L", b"RIFF\0\0\0\0WEBPVP8 ", b"P6", b"\xff\xd8",
+                        b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR"]), st.binary(max_size=64))
+def test_a_damaged_header_is_no_size_never_an_exception(magic: bytes, rest: bytes) -> None:
+    size = image_size(magic + rest)
+    assert size is None or (len(size) == 2 and all(isinstance(v, int) for v in size))

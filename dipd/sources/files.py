@@ -18,6 +18,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from dipd.bounded_read import check_image, image_size
 from dipd.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -74,14 +75,26 @@ def input_kind(path: Path) -> str:
 
 
 def read_image(path: Path) -> np.ndarray:
-    """A BGR image, or an :class:`InputError` that names the file."""
+    """A BGR image, or an :class:`InputError` that names the file.
+
+    The size its header declares is checked before anything is decoded, against the limit
+    recordings and bags have (a 64 kB PNG can declare 8200 × 8200: 200 MB as BGR).  An image
+    whose header gives no size is refused rather than left to OpenCV's own limit (1 G pixels).
+    """
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     try:
-        data = np.fromfile(str(path), dtype=np.uint8)
+        raw = path.read_bytes()
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    if image_size(raw) is None:
+        raise InputError(f"{path}: not a readable image (no PNG, JPEG, BMP, TIFF, WebP or PNM "
+                         "header giving its size)")
+    check_image(raw, str(path))
+    try:
+        img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
+    except cv2.error:
+        img = None
     if img is None:
         raise InputError(f"{path}: not a readable image (corrupt or unsupported encoding)")
     return img
