@@ -227,7 +227,8 @@ watchdog:                     # every watchdog ends in neutral thrust
 telemetry:
   log_level: info             # debug, info, warning, error
   path: ""                    # "" = none; a folder (e.g. /var/lib/dipd/telemetry/): one
-                              # dipd-YYYYmmdd-HHMMSS.jsonl per run; FILE.jsonl: this run only
+                              # dipd-YYYYmmdd-HHMMSS.jsonl per run; FILE.jsonl: this run (an
+                              # earlier one is renamed FILE-YYYYmmdd-HHMMSS.jsonl, kept)
   setpoint_every: 1
 
 record:                       # mission recordings (MCAP: opens in Foxglove), docs/recording.md

@@ -123,7 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="stop after this many seconds")
     ru.add_argument("--telemetry", type=Path, metavar="PATH",
                     help="JSONL telemetry (overrides telemetry.path): a FILE.jsonl holds this "
-                    "run only (rewritten); a folder gets one dipd-YYYYmmdd-HHMMSS.jsonl per run")
+                    "run (an earlier run in it is kept as FILE-YYYYmmdd-HHMMSS.jsonl); a folder "
+                    "gets one dipd-YYYYmmdd-HHMMSS.jsonl per run")
     ru.add_argument("--record", type=Path, metavar="DIR",
                     help="record the run to an MCAP file in DIR (opens in Foxglove; "
                     "docs/recording.md)")

@@ -696,8 +696,10 @@ class TelemetryConfig:
         "info", "log level", choices=("debug", "info", "warning", "error")
     )
     path: str = _f("", "JSONL telemetry (state, observations, setpoints, timings): a "
-                   "FILE.jsonl holds this run only (rewritten at start); a folder gets one "
-                   "dipd-YYYYmmdd-HHMMSS.jsonl per run; '' = none")
+                   "FILE.jsonl holds this run (an earlier run in it is renamed "
+                   "FILE-YYYYmmdd-HHMMSS.jsonl by its start time, never erased); a folder gets "
+                   "one dipd-YYYYmmdd-HHMMSS.jsonl per run; '' = none. Transitions, watchdog "
+                   "events, start and stop are fsynced as written")
     setpoint_every: int = _f(
         1, "write every n-th streamed setpoint to telemetry (1 = all)", min=1
     )

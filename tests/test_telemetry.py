@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import io
 import logging
+import os
+import time
 from pathlib import Path
 
+from dipd import telemetry
 from dipd.errors import DipdError
 from dipd.runtime.mission import State, Transition
 from dipd.telemetry import Telemetry, read_telemetry, setup_logging, transition_text
@@ -35,11 +38,56 @@ def test_a_folder_gets_one_file_per_run(tmp_path: Path) -> None:
         assert [r["kind"] for r in read_telemetry(path)] == ["start", kind]
 
 
-def test_a_jsonl_path_holds_this_run_only(tmp_path: Path) -> None:
+def test_a_jsonl_path_holds_this_run_and_keeps_the_earlier_ones(tmp_path: Path) -> None:
+    # A restart after a crash must not erase the run that explains it.
     path = tmp_path / "t.jsonl"
     assert _run(path, "first") == path
+    started = read_telemetry(path)[0]["wall"]
     _run(path, "second")
-    assert [r["kind"] for r in read_telemetry(path)] == ["start", "second"]
+    _run(path, "third")  # the same second again: a numbered name, nothing overwritten
+    assert [r["kind"] for r in read_telemetry(path)] == ["start", "third"]
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(started))
+    first = tmp_path / f"t-{stamp}.jsonl"
+    assert [r["kind"] for r in read_telemetry(first)] == ["start", "first"]
+    (second,) = [p for p in tmp_path.iterdir() if p not in (path, first)]
+    assert second.name.startswith("t-") and second.suffix == ".jsonl"
+    assert [r["kind"] for r in read_telemetry(second)] == ["start", "second"]
+
+
+def test_a_damaged_earlier_run_is_kept_by_its_file_time(tmp_path: Path) -> None:
+    path = tmp_path / "t.jsonl"
+    path.write_text('{"t": 1, "wall"')  # killed mid-write of its first record
+    os.utime(path, (NOON, NOON))
+    _run(path, "next")
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(NOON))
+    assert (tmp_path / f"t-{stamp}.jsonl").read_text() == '{"t": 1, "wall"'
+    empty = tmp_path / "e.jsonl"
+    empty.touch()
+    _run(empty, "only")  # an empty file holds no run: reused, nothing kept
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["e.jsonl", f"t-{stamp}.jsonl",
+                                                          "t.jsonl"]
+
+
+def test_transitions_and_the_close_are_fsynced(tmp_path: Path, monkeypatch) -> None:
+    synced: list[list[str]] = []
+    path = tmp_path / "t.jsonl"
+    real_fsync = os.fsync
+
+    def fsync(fd: int) -> None:
+        synced.append([r["kind"] for r in read_telemetry(path)])  # what the disk holds then
+        real_fsync(fd)
+
+    monkeypatch.setattr(telemetry.os, "fsync", fsync)
+    tel = Telemetry(path)
+    tel.write("observation", 1.0)
+    tel.write("transition", 1.1, src="IDLE", dst="POINTING")
+    deadline = time.monotonic() + 5
+    while not synced and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert synced == [["observation", "transition"]]  # written through, before the close
+    tel.write("setpoint", 1.2)
+    tel.close()
+    assert synced[-1] == ["observation", "transition", "setpoint"] and tel.synced == 2
 
 
 def test_t0_is_the_first_record_even_without_a_file() -> None:
