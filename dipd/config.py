@@ -681,9 +681,9 @@ class WatchdogConfig:
     )
     frozen_frame_diff: float = _f(
         0.02,
-        "mean absolute difference (grey levels, on a 64×48 thumbnail) below which two "
-        "consecutive frames count as the same picture; a live sensor's noise is above it "
-        "(0.1 and more), a repeated buffer is 0",
+        "mean absolute difference (grey levels, on a 64×48 thumbnail) below which a frame "
+        "counts as a repeat of one of the 8 before it (stale buffers alternating are caught "
+        "too); a live sensor's noise is above it (0.1 and more), a repeated buffer is 0",
         min=0.0, max=50.0,
     )
 

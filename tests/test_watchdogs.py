@@ -5,11 +5,12 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from dipd.config import ControlConfig
-from dipd.runtime.frozen import FrozenFrames
+from dipd.runtime.frozen import HISTORY, FrozenFrames
 from dipd.runtime.progress import ProgressMonitor
 from dipd.sources.scripted import add_frame_grain, render
 
@@ -80,3 +81,33 @@ def test_it_never_fires_before_the_timeout(areas: list[float], surge: float) -> 
     for i, a in enumerate(areas):
         t = i * (CFG.progress_timeout_s / len(areas)) * 0.99
         assert p.update(t, a, surge) is None
+
+
+@pytest.mark.parametrize("buffers", [2, 3, HISTORY])
+def test_stale_buffers_cycling_are_frozen(buffers: int) -> None:
+    # A driver stuck re-sending its ring: every frame differs from the last, none is new.
+    f = FrozenFrames(0.02)
+    ring = [_scene(seed) for seed in range(buffers)]
+    for n in range(40):
+        f.add(ring[n % buffers], n / 30)
+    assert f.frozen_for(40 / 30) == pytest.approx((40 - buffers) / 30)
+    assert f.last_diff == 0.0
+
+
+def test_a_cycle_longer_than_the_history_is_not_seen() -> None:
+    # The bound of the check, said by a test: HISTORY earlier frames, no more.
+    f = FrozenFrames(0.02)
+    ring = [_scene(seed) for seed in range(HISTORY + 1)]
+    for n in range(40):
+        f.add(ring[n % len(ring)], n / 30)
+        assert f.frozen_for(n / 30) == 0.0
+
+
+def test_a_live_sensor_matches_none_of_its_earlier_frames() -> None:
+    f = FrozenFrames(0.02)
+    img = _scene()
+    rng = np.random.default_rng(3)
+    for n in range(3 * HISTORY):  # a still scene, noise σ = 1 level
+        f.add(np.clip(img + rng.normal(0.0, 1.0, img.shape), 0, 255).astype(np.uint8), n / 30)
+        assert f.frozen_for(n / 30) == 0.0
+    assert f.last_diff is not None and f.last_diff > 4 * f.max_diff
