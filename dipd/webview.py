@@ -366,8 +366,18 @@ class _V6Server(_Server):
     address_family = socket.AF_INET6
 
 
+_QUERY = re.compile(r"\?[^\s'\"]*")  # a query string, up to the end of the request target
+
+
+def redact(text: str) -> str:
+    """``text`` with every query string elided: the token travels in one (``/?token=…``), and
+    no route takes another, so a log line (access, error, refusal) never carries it."""
+    return _QUERY.sub("?…", text)
+
+
 def _client_log(level: int, address: Any, msg: str, *args: Any) -> None:
     peer = address[0] if isinstance(address, tuple) and address else address
+    args = tuple(redact(a) if isinstance(a, str) else a for a in args)
     log.log(level, "debug view: client %s: " + msg, peer, *args)
 
 
@@ -441,8 +451,7 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _refuse(self, code: int, why: str) -> None:
         self.server.view.refused += 1
-        _client_log(logging.WARNING, self.client_address, "%d %s: %s", code,
-                    self.path.split("?", 1)[0], why)
+        _client_log(logging.WARNING, self.client_address, "%d %s: %s", code, self.path, why)
         self.close_connection = True
         self._send(code, "text/plain", why.encode() + b"\n")
 

@@ -21,7 +21,7 @@ import pytest
 
 from dipd.config import Config, ConfigError, parse_config
 from dipd.runtime.factory import make_sinks
-from dipd.webview import BOUNDARY, DebugView, DebugViewError, host_allowed
+from dipd.webview import BOUNDARY, DebugView, DebugViewError, host_allowed, redact
 
 
 def _frame(i: int, size: tuple[int, int] = (160, 120)) -> np.ndarray:
@@ -479,3 +479,31 @@ def test_with_a_token_the_page_works_after_one_visit_with_it(browser) -> None:
 
         wait.until(streamed)  # the stream too
         assert browser.find_element("id", "state").text == "IDLE"
+
+
+def test_the_token_is_never_logged(caplog) -> None:
+    # At debug level the access lines are logged: they read "GET /?… HTTP/1.1", never the token.
+    token = "s3cret-token"
+    host = b"Host: 127.0.0.1\r\n"
+    with DebugView("127.0.0.1", 0, token=token) as v, \
+            caplog.at_level(logging.DEBUG, "dipd.webview"):
+        assert _status(_raw(v, b"GET /?token=" + token.encode() + b" HTTP/1.1\r\n" + host
+                            + b"\r\n")) == 200
+        assert _status(_raw(v, b"GET /state.json?token=" + token.encode() + b"&x=1 HTTP/1.1\r\n"
+                            + b"Host: evil.example\r\n\r\n")) == 403
+        _raw(v, b"GET /?token=" + token.encode() + b" HTTP/1.1 junk\r\n" + host + b"\r\n")
+        _raw(v, b"POST /?token=" + token.encode() + b" HTTP/1.1\r\n" + host + b"\r\n")
+    lines = [r.getMessage() for r in caplog.records if r.name == "dipd.webview"]
+    assert any('"GET /?… HTTP/1.1" 200' in line for line in lines), lines
+    assert sum("client 127.0.0.1" in line for line in lines) >= 4, lines
+    assert not [line for line in lines if token in line]
+
+
+@pytest.mark.parametrize(("text", "out"), [
+    ("GET /?token=abc HTTP/1.1", "GET /?… HTTP/1.1"),
+    ("Bad request syntax ('GET /x?tok%65n=abc&a=b HTTP/1.1 junk')",
+     "Bad request syntax ('GET /x?… HTTP/1.1 junk')"),
+    ("/state.json", "/state.json"),
+])
+def test_log_lines_lose_their_query_strings(text: str, out: str) -> None:
+    assert redact(text) == out
