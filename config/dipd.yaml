@@ -252,5 +252,7 @@ foxglove:                     # live Foxglove WebSocket (pip install 'dipd[foxgl
   enabled: false
   address: 127.0.0.1          # loopback, like the debug view
   port: 8765
+  allowed_hosts: []           # names it may be reached by besides IP addresses and localhost
+  allowed_origins: [https://app.foxglove.dev]  # pages that may open it besides its own address
   frame_rate: 5.0             # camera frames per second sent, newest only
   jpeg_quality: 70

@@ -17,6 +17,7 @@ import math
 import os
 import types
 import typing
+import urllib.parse
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -746,6 +747,14 @@ class FoxgloveConfig:
     enabled: bool = _f(False, "serve the Foxglove WebSocket (dipd run --foxglove PORT too)")
     address: str = _f("127.0.0.1", "address to bind: loopback by default, like debug_view")
     port: int = _f(8765, "TCP port (Foxglove's default)", min=1, max=65535)
+    allowed_hosts: tuple[str, ...] = _f(
+        (), "host names the WebSocket may be reached by besides IP addresses and localhost "
+        "(a Host header naming anything else is refused: DNS rebinding)")
+    allowed_origins: tuple[str, ...] = _f(
+        ("https://app.foxglove.dev",),
+        "web pages (scheme://host[:port]) that may open the WebSocket besides its own address: "
+        "Foxglove's web app by default; a browser page from anywhere else is refused, a client "
+        "that is not a page (sends no Origin) is not")
     frame_rate: float = _f(5.0, "camera frames sent per second, at most", gt=0.0, max=30.0)
     jpeg_quality: int = _f(70, "JPEG quality of the camera frames", min=10, max=100)
 
@@ -1077,6 +1086,13 @@ def _cross_checks(cfg: Config, v: _Validator, root: yaml.Node | None) -> None:
           f"a {cfg.camera.source} camera with a {cfg.link.type} link would drive real thrusters "
           f"from {scene}: use link.type fake, or set "
           "camera.allow_simulated_with_real_link: true for a bench or SITL test")
+    for i, origin in enumerate(cfg.foxglove.allowed_origins):
+        parts = urllib.parse.urlsplit(origin)
+        check(parts.scheme in ("http", "https") and bool(parts.hostname)
+              and parts.path in ("", "/") and not parts.query,
+              ("foxglove", "allowed_origins"),
+              f"[{i}] {origin!r} is not an origin: scheme://host[:port], e.g. "
+              "https://app.foxglove.dev")
     providers = cfg.pose.runtime.providers
     bad = [p for p in providers if not p.endswith("ExecutionProvider")]
     if not providers or bad:

@@ -6,6 +6,11 @@ as ``foxglove.CompressedImage`` and the overlay as ``foxglove.ImageAnnotations``
 with the recorder's own schemas and message builders, so what Foxglove shows live is what it
 shows from the file.  The server is ``foxglove-sdk``'s (the ``dipd[foxglove]`` extra).
 
+That server takes any handshake, so it listens on a loopback port of its own and the public
+``address:port`` is dipd's :class:`~dipd.ws_front.WsFront`, which refuses a ``Host`` that could
+be rebound or an ``Origin`` that is not the server's own or in ``allowed_origins`` (any page in
+the operator's browser could otherwise read the camera), then copies the connection through.
+
 It costs the control loop nothing it can notice: with nobody subscribed, ``write`` and ``frame``
 return after reading one flag; with a viewer, ``write`` puts the record on a bounded queue
 (full: dropped and counted) and ``frame`` swaps a reference to the newest frame.  A thread of
@@ -38,11 +43,13 @@ from dipd.recording import (
     kind_schema,
 )
 from dipd.telemetry import _jsonable
+from dipd.ws_front import FrontError, WsFront
 
 log = logging.getLogger(__name__)
 
 INSTALL_HINT = "pip install 'dipd[foxglove]'"
 WATCH_EVERY_S = 0.5  # how often the worker asks the SDK whether anyone is subscribed
+FOXGLOVE_APP = "https://app.foxglove.dev"  # the Origin of Foxglove's web app
 
 
 class FoxgloveError(DipdError):
@@ -63,7 +70,9 @@ class FoxgloveLive:
     """Serves dipd's channels on a Foxglove WebSocket; see the module docstring."""
 
     def __init__(self, address: str = "127.0.0.1", port: int = 8765, *,
-                 frame_rate: float = 5.0, jpeg_quality: int = 70, max_queue: int = 2000) -> None:
+                 frame_rate: float = 5.0, jpeg_quality: int = 70, max_queue: int = 2000,
+                 allowed_hosts: tuple[str, ...] = (),
+                 allowed_origins: tuple[str, ...] = (FOXGLOVE_APP,)) -> None:
         if frame_rate <= 0:
             raise ValueError("frame_rate must be positive")
         if not 1 <= jpeg_quality <= 100:
@@ -72,6 +81,9 @@ class FoxgloveLive:
         self.port = port
         self.frame_rate = float(frame_rate)
         self.jpeg_quality = int(jpeg_quality)
+        self.allowed_hosts = tuple(allowed_hosts)
+        self.allowed_origins = tuple(allowed_origins)
+        self._front: WsFront | None = None
         self.sent = 0  # messages handed to the server
         self.frames = 0
         self.dropped = 0  # records lost to a full queue
@@ -119,13 +131,23 @@ class FoxgloveLive:
             raise FoxgloveError(f"the Foxglove WebSocket needs foxglove-sdk, which is not "
                                 f"installed: {INSTALL_HINT}") from None
         self._context = foxglove.Context()
-        try:
-            self._server = foxglove.start_server(name="dipd", host=self.address, port=self.port,
+        try:  # reached only through the front: a loopback port of its own
+            self._server = foxglove.start_server(name="dipd", host="127.0.0.1", port=0,
                                                  context=self._context)
         except Exception as exc:  # the SDK raises its own error types (RuntimeError today)
+            raise FoxgloveError(f"Foxglove WebSocket cannot start its server on loopback: "
+                                f"{exc}") from exc
+        front = WsFront(self.address, self.port, ("127.0.0.1", self._server.port),
+                        name="foxglove", allowed_hosts=self.allowed_hosts,
+                        allowed_origins=self.allowed_origins)
+        try:
+            self._front = front.start()
+        except FrontError as exc:
+            self._server.stop()
+            self._server = None
             raise FoxgloveError(f"Foxglove WebSocket cannot listen on {self.address}:"
-                                f"{self.port}: {exc}") from exc
-        self.port = self._server.port
+                                f"{self.port}: {exc.strerror}") from exc
+        self.port = front.port
         for kind in (*KIND_FIELDS, "camera", "annotations"):
             self._channel(kind)
         self._stop.clear()
@@ -136,8 +158,9 @@ class FoxgloveLive:
 
     def describe(self) -> str:
         """One line for the run summary."""
+        refused = self._front.refused if self._front is not None else 0
         return (f"foxglove {self.url}: {self.sent} messages sent ({self.frames} camera frames), "
-                f"{self.dropped} dropped")
+                f"{self.dropped} dropped, {refused} connections refused")
 
     def close(self) -> None:
         self._stop.set()
@@ -146,6 +169,9 @@ class FoxgloveLive:
         if self._thread is not None:
             self._thread.join(2.0)
             self._thread = None
+        front, self._front = self._front, None
+        if front is not None:
+            front.close()
         server, self._server = self._server, None
         if server is not None:
             server.stop()

@@ -21,7 +21,6 @@ from __future__ import annotations
 import contextlib
 import errno
 import hmac
-import ipaddress
 import json
 import logging
 import re
@@ -38,6 +37,7 @@ import cv2
 import numpy as np
 
 from dipd.errors import DipdError
+from dipd.live_access import host_allowed
 from dipd.newest_frame import NewestFrame
 from dipd.telemetry import _jsonable
 
@@ -46,35 +46,10 @@ log = logging.getLogger(__name__)
 BOUNDARY = "dipdframe"
 TOKEN_COOKIE = "dipd_token"
 TOKEN_CHARS = re.compile(r"[A-Za-z0-9._~-]*")  # safe in a URL and a cookie
-LOCAL_NAMES = frozenset({"localhost", "localhost.localdomain"})
 
 
 class DebugViewError(DipdError):
     """The debug view cannot listen on its address."""
-
-
-def host_allowed(host: str | None, allowed: Iterable[str] = ()) -> bool:
-    """Whether a Host header names this view rather than someone else's domain.
-
-    A DNS-rebinding page reaches the view under the attacker's own name, so only names that
-    cannot be rebound are accepted: an IP literal, ``localhost``, or a name the operator listed
-    (``debug_view.allowed_hosts``).  The port is ignored (an SSH tunnel changes it).
-    """
-    if not host:
-        return False
-    name = host.strip().lower()
-    if name.startswith("["):  # [v6]:port
-        name = name[1:].split("]", 1)[0]
-    elif name.count(":") == 1:
-        name = name.split(":", 1)[0]
-    name = name.rstrip(".")
-    if name in LOCAL_NAMES or name in {a.lower().rstrip(".") for a in allowed}:
-        return True
-    try:
-        ipaddress.ip_address(name)
-    except ValueError:
-        return False
-    return True
 
 
 class DebugView:

@@ -254,3 +254,77 @@ def test_the_recording_carries_what_dipd_plot_draws(mission) -> None:
     fig = plot_pid(m)
     assert fig is not None
     assert gain_text("yaw", m.start["control"]["yaw"]) in fig.axes[0].get_title(loc="left")
+
+
+# --------------------------------------------------------------------------- who may connect
+
+def _handshake(port: int, host: str | None, origin: str | None) -> bytes:
+    """A browser's WebSocket upgrade to the live port, with the given Host and Origin."""
+    lines = ["GET / HTTP/1.1", "Upgrade: websocket", "Connection: Upgrade",
+             f"Sec-WebSocket-Key: {base64.b64encode(b'0123456789abcdef').decode()}",
+             "Sec-WebSocket-Version: 13", "Sec-WebSocket-Protocol: foxglove.sdk.v1"]
+    if host is not None:
+        lines.append(f"Host: {host}")
+    if origin is not None:
+        lines.append(f"Origin: {origin}")
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+        s.sendall(("\r\n".join(lines) + "\r\n\r\n").encode())
+        data = b""
+        while b"\r\n\r\n" not in data:
+            part = s.recv(4096)
+            if not part:
+                break
+            data += part
+    return data
+
+
+def _code(response: bytes) -> int:
+    return int(response.split(b" ", 2)[1]) if response.startswith(b"HTTP/") else 0
+
+
+def test_a_foreign_page_cannot_open_the_live_websocket(caplog) -> None:
+    # Any page in the operator's browser may try: it cannot choose its Origin, and a
+    # DNS-rebinding page's Host is its own name.  Both answered 101 before.
+    with FoxgloveLive("127.0.0.1", 0) as live, caplog.at_level(logging.WARNING, "dipd"):
+        own = f"127.0.0.1:{live.port}"
+        assert _code(_handshake(live.port, own, "https://evil.example")) == 403
+        assert _code(_handshake(live.port, "evil.example", "http://evil.example")) == 403
+        assert _code(_handshake(live.port, own, "null")) == 403
+        assert _code(_handshake(live.port, own, f"http://127.0.0.1:{live.port + 1}")) == 403
+        assert _code(_handshake(live.port, None, None)) == 403
+        assert live._front is not None and live._front.refused == 5
+        refusals = [r.getMessage() for r in caplog.records]
+        assert any("Origin 'https://evil.example' not allowed (foxglove.allowed_origins)" in m
+                   for m in refusals), refusals
+        assert any("Host 'evil.example' not allowed" in m for m in refusals)
+        # Its own address (as a non-page client sends it), Foxglove's web app, no Origin at
+        # all (not a page), an SSH tunnel's other port: the server answers the handshake.
+        assert _code(_handshake(live.port, own, f"http://{own}")) == 101
+        assert _code(_handshake(live.port, own, "https://app.foxglove.dev")) == 101
+        assert _code(_handshake(live.port, own, None)) == 101
+        assert _code(_handshake(live.port, "localhost:9000", "http://localhost:9000")) == 101
+        assert "5 connections refused" in live.describe()
+
+
+def test_a_forged_origin_gets_no_channel_and_a_listed_one_does() -> None:
+    websocket = pytest.importorskip("websocket")
+    with FoxgloveLive("127.0.0.1", 0, allowed_origins=("https://tools.example:8443",)) as live:
+        url = f"ws://127.0.0.1:{live.port}"
+        with pytest.raises(websocket.WebSocketBadStatusException) as info:
+            websocket.create_connection(url, subprotocols=[watcher.SUBPROTOCOL], timeout=2,
+                                        origin="https://app.foxglove.dev")  # not listed here
+        assert info.value.status_code == 403
+        ws = websocket.create_connection(url, subprotocols=[watcher.SUBPROTOCOL], timeout=2,
+                                         origin="https://TOOLS.example:8443/")
+        try:
+            first = json.loads(ws.recv())  # the server's own hello, through the front
+        finally:
+            ws.close()
+        assert first["op"] == "serverInfo" and first["name"] == "dipd"
+
+
+def test_the_server_itself_listens_on_loopback_only() -> None:
+    with FoxgloveLive("0.0.0.0", 0) as live:
+        assert live._server is not None and live._front is not None
+        assert live._front.backend == ("127.0.0.1", live._server.port)
+        assert live._server.port != live.port

@@ -93,7 +93,9 @@ def make_sinks(cfg: Config) -> list[Sink]:
         fg = cfg.foxglove
         try:
             sinks.append(FoxgloveLive(fg.address, fg.port, frame_rate=fg.frame_rate,
-                                      jpeg_quality=fg.jpeg_quality).start())
+                                      jpeg_quality=fg.jpeg_quality,
+                                      allowed_hosts=fg.allowed_hosts,
+                                      allowed_origins=fg.allowed_origins).start())
         except FoxgloveError as exc:  # like the debug view: never a reason not to run
             log.error("%s; running without it (foxglove / --foxglove)", exc)
     return sinks
