@@ -223,3 +223,41 @@ class WsFront:
         for s in (src, dst):
             with contextlib.suppress(OSError):
                 s.shutdown(socket.SHUT_RDWR)
+
+
+def _bench(megabytes: int = 64) -> None:
+    """Cost of the copy: the same bytes sent to a discarding server direct and through a front."""
+    def sink(srv: socket.socket) -> None:
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            with conn:
+                while conn.recv(_CHUNK):
+                    pass
+
+    srv = socket.create_server(("127.0.0.1", 0))
+    threading.Thread(target=sink, args=(srv,), daemon=True).start()
+    front = WsFront("127.0.0.1", 0, srv.getsockname()[:2], name="bench").start()
+    block = b"\0" * _CHUNK
+    request = b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n"
+    results = {}
+    for label, port in (("direct", srv.getsockname()[1]), ("through the front", front.port)):
+        wall, cpu = time.perf_counter(), time.process_time()
+        with socket.create_connection(("127.0.0.1", port)) as s:
+            s.sendall(request)
+            for _ in range(megabytes * 1024 * 1024 // _CHUNK):
+                s.sendall(block)
+        results[label] = (time.perf_counter() - wall, time.process_time() - cpu)
+    time.sleep(0.2)  # the front's threads finish their copy
+    front.close()
+    srv.close()
+    for label, (wall, cpu) in results.items():
+        print(f"{label:18s} {megabytes / wall:7.0f} MB/s   {cpu / megabytes * 1e3:6.2f} ms CPU "
+              f"per MB (this process)")
+    print("a Foxglove viewer receives about 0.1 MB/s (camera at 5 fps and every record)")
+
+
+if __name__ == "__main__":
+    _bench()
