@@ -33,6 +33,10 @@ PILOT_INPUT_THRESHOLD_BELOW = 0.5
 # one period plus up to 121 ms were measured here (104–171 ms at 20 Hz), so the stream watchdog
 # must allow one period plus this before it calls the stream dead.
 STREAM_LATENESS_MS = 150
+# Camera sources that are not the water in front of the vehicle, and what the thrusters would
+# follow instead: beside a real link only with camera.allow_simulated_with_real_link.
+NOT_LIVE_SOURCES = {"sim": "a drawn scene", "script": "a drawn scene",
+                    "file": "a recorded video"}
 
 
 def _f(default: Any, doc: str, **bounds: Any) -> Any:
@@ -1079,8 +1083,7 @@ def _cross_checks(cfg: Config, v: _Validator, root: yaml.Node | None) -> None:
             break
     check(bool(m.allowed_modes), ("link", "mavlink", "allowed_modes"),
           "name at least one ArduSub mode in which dipd may thrust (19 = MANUAL)")
-    scene = {"sim": "a drawn scene", "script": "a drawn scene",
-             "file": "a recorded video"}.get(cfg.camera.source)
+    scene = NOT_LIVE_SOURCES.get(cfg.camera.source)
     check(scene is None or cfg.link.type == "fake" or cfg.camera.allow_simulated_with_real_link,
           ("camera", "source"),
           f"a {cfg.camera.source} camera with a {cfg.link.type} link would drive real thrusters "

@@ -11,7 +11,7 @@ import logging
 from collections.abc import Callable
 from pathlib import Path
 
-from dipd.config import Config, ConfigError, ConfigIssue
+from dipd.config import NOT_LIVE_SOURCES, Config, ConfigError, ConfigIssue
 from dipd.control.setpoint import NEUTRAL, Setpoint
 from dipd.links.base import ThrusterLink
 from dipd.runtime.daemon import Daemon
@@ -119,7 +119,8 @@ def build_daemon(cfg: Config) -> Daemon:
     worker.load_models()
     link = make_link(cfg)
     camera = make_camera(cfg.camera, thrust=thrust_of(link))
-    if cfg.camera.source in ("sim", "script") and cfg.link.type != "fake":
+    if cfg.camera.source in NOT_LIVE_SOURCES and cfg.link.type != "fake":
         log.warning("%s camera with a %s link (camera.allow_simulated_with_real_link): the "
-                    "thrusters follow a drawn scene", cfg.camera.source, cfg.link.type)
+                    "thrusters follow %s", cfg.camera.source, cfg.link.type,
+                    NOT_LIVE_SOURCES[cfg.camera.source])
     return Daemon(cfg, camera, link, worker=worker, telemetry=telemetry)
