@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import socket
+import socketserver
 import threading
 import time
 
@@ -60,21 +61,19 @@ def test_allowed_origins_must_be_origins() -> None:
     assert cfg.foxglove.allowed_origins == ("https://a.example:8443", "http://b")
 
 
-def _echo_server() -> tuple[socket.socket, int]:
-    srv = socket.create_server(("127.0.0.1", 0))
+class _Echo(socketserver.BaseRequestHandler):
+    def handle(self) -> None:
+        while data := self.request.recv(4096):
+            self.request.sendall(data)
 
-    def serve() -> None:
-        while True:
-            try:
-                conn, _ = srv.accept()
-            except OSError:
-                return
-            with conn:
-                while data := conn.recv(4096):
-                    conn.sendall(data)
 
-    threading.Thread(target=serve, daemon=True).start()
-    return srv, srv.getsockname()[1]
+def _echo_server() -> tuple[socketserver.ThreadingTCPServer, int]:
+    """The server behind the front: sends back what it gets."""
+    srv = socketserver.ThreadingTCPServer(("127.0.0.1", 0), _Echo)
+    srv.daemon_threads = True
+    threading.Thread(target=srv.serve_forever, kwargs={"poll_interval": 0.1},
+                     daemon=True).start()
+    return srv, srv.server_address[1]
 
 
 def test_the_front_passes_the_request_and_both_directions_unchanged() -> None:
@@ -90,7 +89,8 @@ def test_the_front_passes_the_request_and_both_directions_unchanged() -> None:
         assert got == request + b"more" and front.passed == 1
     finally:
         front.close()
-        srv.close()
+        srv.shutdown()
+        srv.server_close()
 
 
 def test_the_front_caps_connections_and_cuts_a_slow_request() -> None:
@@ -110,4 +110,5 @@ def test_the_front_caps_connections_and_cuts_a_slow_request() -> None:
         assert front.refused == 3
     finally:
         front.close()
-        srv.close()
+        srv.shutdown()
+        srv.server_close()
