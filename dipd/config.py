@@ -209,6 +209,24 @@ class ObjectsConfig:
     body_width: float = _f(
         0.45, "pointed: half-width of the excluded limbs, in forearm lengths", min=0.0, max=5.0
     )
+    exclude_persons: bool = _f(
+        True, "never pick a person: every person the detector finds in the frame (bystanders "
+        "too) is masked out of the search, their box grown by person_margin",
+    )
+    person_margin: float = _f(
+        0.25, "the margin added on each side of a person's face box and torso band, in face "
+        "sizes", min=0.0, max=3.0,
+    )
+    person_max_tiles: int = _f(
+        12, "the person detector also runs on at most this many tiles over the area of "
+        "interest, where small people (a crowd) need it zoomed in; 0 = the whole frame only",
+        min=0, max=64,
+    )
+    person_min_score: float = _f(
+        0.3, "the person detector's score from which a detection is a person to keep out "
+        "(lower than pose.min_detection_confidence: a missed bystander costs more)", gt=0.0,
+        max=1.0,
+    )
     contrast: bool = _f(
         False, "pointed: also weight each candidate by its colour contrast with its "
         "surroundings (measured worse: docs/eval.md)",
@@ -639,6 +657,22 @@ class MissionConfig:
     max_approach_s: float = _f(120.0, "APPROACH: safety cap on one approach", gt=0.0,
                                max=600.0)
     missions: int = _f(0, "stop after this many missions end (0 = run until stopped)", min=0)
+    cancel_frames: int = _f(
+        2, "the cancel gesture (both forearms raised above the head) in this many consecutive "
+        "frames ends the mission: neutral, outcome cancelled", min=1, max=30,
+    )
+    redirect_deg: float = _f(
+        25.0, "TARGET: the diver pointing this far from the candidate's direction restarts the "
+        "selection", gt=0.0, max=180.0,
+    )
+    person_check_hz: float = _f(
+        3.0, "APPROACH: how often the person detector looks for a person in the path",
+        gt=0.0, max=30.0,
+    )
+    person_max_share: float = _f(
+        0.04, "APPROACH: a person over the tracked box or the image centre whose box exceeds "
+        "this share of the frame ends the approach (outcome person)", gt=0.0, max=1.0,
+    )
 
 
 @dataclass(frozen=True)

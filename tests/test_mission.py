@@ -152,3 +152,67 @@ def test_iou() -> None:
 def test_bad_confirmation_rule_is_refused() -> None:
     with pytest.raises(ValueError, match="confirm_k"):
         Mission(MissionConfig(confirm_k=6, confirm_n=5))
+
+
+# ---------------------------------------------------------------- people, cancel, new gesture
+
+
+def test_a_person_in_the_path_ends_the_approach_with_outcome_person() -> None:
+    m = at(State.APPROACH)
+    (tr,) = m.on_percept(Percept(0.5, 9, track_ok=True, track_box=NEAR, arrived=True,
+                                 person="person over the image centre"))
+    assert tr.dst is State.IDLE and tr.outcome == "person" and tr.mission_ended
+    assert "person over the image centre" in tr.reason  # before "arrived": safety first
+
+
+def test_the_cancel_gesture_ends_the_mission_from_any_state() -> None:
+    for state in (State.POINTING, State.POSE, State.TARGET, State.APPROACH):
+        m = at(state)
+        assert m.on_percept(Percept(0.1, 5, cancel=True, track_ok=True)) == []  # 1 of 2
+        (tr,) = m.on_percept(Percept(0.2, 6, cancel=True, track_ok=True))
+        assert tr.dst is State.IDLE and tr.outcome == "cancelled" and tr.mission_ended
+
+
+def test_the_cancel_gesture_needs_consecutive_frames_and_ignores_frames_not_looked_at() -> None:
+    m = at(State.APPROACH)
+    m.on_percept(Percept(0.1, 5, cancel=True, track_ok=True))
+    m.on_percept(Percept(0.2, 6, cancel=False, track_ok=True))  # looked: not there
+    assert m.on_percept(Percept(0.3, 7, cancel=True, track_ok=True)) == []
+    assert m.on_percept(Percept(0.4, 8, track_ok=True)) == []  # not looked (cancel None)
+    (tr,) = m.on_percept(Percept(0.5, 9, cancel=True, track_ok=True))
+    assert tr.outcome == "cancelled"
+
+
+def test_a_held_pose_does_not_start_mission_after_mission() -> None:
+    m = at(State.APPROACH)
+    (tr,) = m.on_percept(Percept(1, 9, track_ok=True, arrived=True))
+    assert tr.outcome == "arrived"
+    for i in range(20):  # the gate stays open: the diver still holds the gesture
+        assert m.on_percept(Percept(2 + i, 10 + i, gate_open=True)) == []
+    assert m.state is State.IDLE
+    m.on_percept(Percept(30, 40, gate_closed=True))  # the gesture ended
+    (tr,) = m.on_percept(Percept(31, 41, gate_open=True))
+    assert tr.dst is State.POINTING
+
+
+def test_a_daemon_forced_closed_gate_is_not_a_new_gesture() -> None:
+    """The daemon shuts ``gate_open`` while it waits (arming, link); only the gate's own
+    ``gate_closed`` says the gesture ended."""
+    m = at(State.POSE)
+    m.tick(100.0)  # no object: back to IDLE
+    assert m.state is State.IDLE
+    m.on_percept(Percept(101, 1, gate_open=False))
+    assert m.on_percept(Percept(102, 2, gate_open=True)) == []
+
+
+def test_pointing_elsewhere_during_target_restarts_the_selection() -> None:
+    m = Mission(CFG)
+    m.on_percept(Percept(0, 0, gate_open=True, arm_visible=True, target=BOX, pointing_angle=0.0))
+    assert m.state is State.TARGET
+    assert m.on_percept(Percept(1, 1, target=NEAR, pointing_angle=0.2)) == []  # 11°: the same
+    (tr,) = m.on_percept(Percept(2, 2, target=NEAR, pointing_angle=-0.7))  # 40°
+    assert tr.dst is State.POSE and "points elsewhere" in tr.reason
+    # across the ±π seam: 6.2 rad and 0.05 rad are 8° apart
+    m = Mission(CFG)
+    m.on_percept(Percept(0, 0, gate_open=True, arm_visible=True, target=BOX, pointing_angle=6.2))
+    assert m.on_percept(Percept(1, 1, target=NEAR, pointing_angle=0.05)) == []

@@ -9,8 +9,10 @@ photos' README), a reference that does not depend on dipd; the selection runs on
 pose of the clean photo (static mode, the arm nearest the reference), as on the vehicle.
 
 A pick is a *hit* when the chosen point lies on the object's mask or within 1.5 × its radius
-(half its longest side) of the object's centre. Everything is seeded: the same command gives the
-same figures.
+(half its longest side) of the object's centre. A pick *on a person* lies on the pointing
+person's segmentation (the landmark model's own output) or in a box drawn by eye around each
+person in the photo (``PERSONS``: bystanders, a crowd); dipd's person detector is not its own
+judge. Everything is seeded: the same command gives the same figures.
 """
 
 from __future__ import annotations
@@ -32,8 +34,9 @@ from dipd.errors import InputError
 from dipd.eval.dataset import _HeldPose
 from dipd.geometry import ARM_LANDMARKS
 from dipd.perception.blazepose import Roi
-from dipd.perception.dip import DipPipeline
+from dipd.perception.dip import DipPipeline, aoi_from_config
 from dipd.perception.objects import ObjectFinder
+from dipd.perception.persons import Person, PersonDetector
 from dipd.perception.pose import NUM_BODY_LANDMARKS, BlazePose, Pose
 from dipd.sources.files import read_image
 
@@ -73,6 +76,15 @@ ARMS = (
     RealArm("ski.jpg", "left", (551, 160), (579, 197), "dipd"),
 )
 
+# The bystanders in each photo, boxed by eye (x0, y0, x1, y1 px); the person who points is the
+# landmark model's segmentation. Together the truth for "picked a person".
+PERSONS: dict[str, tuple[tuple[int, int, int, int], ...]] = {
+    "tennis_in_crowd.jpg": ((0, 0, 175, 102), (170, 0, 513, 118)),  # the crowd, two blocks
+    "ski.jpg": ((10, 235, 150, 420), (120, 235, 250, 415),  # the two seated spectators
+                (250, 45, 365, 390),  # the standing man
+                (535, 15, 668, 300), (600, 300, 665, 340), (600, 340, 685, 405)),  # in yellow
+}
+
 
 @dataclass
 class Scene:
@@ -86,6 +98,8 @@ class Scene:
     side: str = "right"  # the arm of dipd's pose used (nearest the reference)
     pose_error: float | None = None  # worst of elbow/wrist vs the reference, in forearms
     person: np.ndarray | None = None  # bool, the landmark model's person segmentation
+    persons: list[Person] = dataclasses.field(default_factory=list)  # dipd's detector's
+    people: np.ndarray | None = None  # bool, every person (truth): PERSONS and ``person``
 
 
 @dataclass(frozen=True)
@@ -137,12 +151,45 @@ def load_scenes(folder: Path, *, mirror: bool = True,
             photos[arm.file] = (img, img[:, ::-1].copy())
         img, flipped = photos[arm.file]
         stem = Path(arm.file).stem
+        people = np.zeros(img.shape[:2], bool)
+        for x0, y0, x1, y1 in PERSONS.get(arm.file, ()):
+            people[y0:y1, x0:x1] = True
         scenes.append(Scene(f"{stem}:{arm.side}", img, np.array(arm.elbow, float),
-                            np.array(arm.wrist, float)))
+                            np.array(arm.wrist, float), people=people))
         if mirror:
             e, w = _mirrored_arm(arm, img.shape[1])
-            scenes.append(Scene(f"{stem}:{arm.side}:mirrored", flipped, e, w))
+            scenes.append(Scene(f"{stem}:{arm.side}:mirrored", flipped, e, w,
+                                people=people[:, ::-1].copy()))
     return scenes
+
+
+def attach_persons(scenes: list[Scene], cfg: Config, detector: PersonDetector) -> None:
+    """dipd's person detections on each clean photo, tiled over the scene's own area of
+    interest (as the daemon runs it), and the truth of where people are."""
+    for s in scenes:
+        h, w = s.image.shape[:2]
+        s.persons = detector.find(s.image, aoi_from_config(cfg.dip, s.elbow, s.wrist, (w, h)))
+        if s.person is not None:
+            s.people = s.person if s.people is None else s.people | s.person
+
+
+class _HeldPersons:
+    """A person source that returns the scene's detections (one run feeds every variant)."""
+
+    def __init__(self) -> None:
+        self.current: list[Person] = []
+
+    def find(self, frame_bgr: np.ndarray, aoi: object = None) -> list[Person]:
+        return self.current
+
+
+def on_people(scene: Scene, point: tuple[float, float] | None) -> bool:
+    """Whether a pick lies on a person (the truth: PERSONS and the pointing person's mask)."""
+    if point is None or scene.people is None:
+        return False
+    x, y = round(point[0]), round(point[1])
+    h, w = scene.people.shape
+    return 0 <= x < w and 0 <= y < h and bool(scene.people[y, x])
 
 
 def attach_poses(scenes: list[Scene], model: BlazePose, *, reference_arm: bool = True) -> None:
@@ -220,10 +267,11 @@ def _place(photo: np.ndarray, obj: np.ndarray, centre: np.ndarray, side: float
 def build_cases(scenes: list[Scene], objects: dict[str, np.ndarray], *, seed: int = SEED,
                 distances: tuple[float, ...] = DISTANCES,
                 angles: tuple[float, ...] = ANGLES_DEG) -> tuple[list[Case], int, int]:
-    """Every scene × object × distance × angle that fits in the frame and does not cover the
-    person (an object cannot be in front of the diver who points at it), then the empty photos.
+    """Every scene × object × distance × angle that fits in the frame and does not cover a
+    person (an object cannot be in front of the diver who points at it, and one in front of a
+    bystander is one dipd must decline), then the empty photos.
 
-    Returns (cases, placements skipped for leaving the frame, skipped for covering the person).
+    Returns (cases, placements skipped for leaving the frame, skipped for covering a person).
     """
     rng = np.random.default_rng(seed)
     cases, skipped, on_person = [], 0, 0
@@ -242,7 +290,8 @@ def build_cases(scenes: list[Scene], objects: dict[str, np.ndarray], *, seed: in
                         skipped += 1
                         continue
                     img, mask = placed
-                    if s.person is not None and s.person[mask].mean() > MAX_ON_PERSON:
+                    truth = s.people if s.people is not None else s.person
+                    if truth is not None and truth[mask].mean() > MAX_ON_PERSON:
                         on_person += 1
                         continue
                     ys, xs = np.nonzero(mask)
@@ -281,12 +330,15 @@ def default_variants() -> list[Variant]:
     """The configured selection first, then the paper's rules and the ideas measured against it."""
     return [
         ("configured", lambda c: c),
+        ("configured without the person rule", _objects(exclude_persons=False)),
+        # Without the person rule, which would leave the body out of these too:
         ("pointed: single keypoints × prior", _objects(method="pointed", candidates="keypoints",
-                                                      exclude_body=False)),
+                                                      exclude_body=False, exclude_persons=False)),
         ("pointed: clusters, no prior", _objects(method="pointed", pointing_prior=False,
-                                                 exclude_body=False)),
+                                                 exclude_body=False, exclude_persons=False)),
         ("pointed: ... radius 0.5", _objects(method="pointed", cluster_radius=0.5)),
-        ("pointed: clusters × prior", _objects(method="pointed", exclude_body=False)),
+        ("pointed: clusters × prior", _objects(method="pointed", exclude_body=False,
+                                               exclude_persons=False)),
         ("pointed: ... body left out", _objects(method="pointed", exclude_body=True)),
         ("pointed: ... ÷ distance (per-pixel prior)", _objects(method="pointed",
                                                                exclude_body=True,
@@ -340,11 +392,16 @@ def run_real_eval(cfg: Config, photos: Path = DEFAULT_PHOTOS, *,
                              f"(have {', '.join(objects)})")
         objects = {k: v for k, v in objects.items() if k in kinds}
     scenes = load_scenes(photos, mirror=mirror, arms=arms or ARMS)
-    attach_poses(scenes, BlazePose(cfg.pose, static=True), reference_arm=not model_pose)
+    model = BlazePose(cfg.pose, static=True)
+    attach_poses(scenes, model, reference_arm=not model_pose)
+    attach_persons(scenes, cfg, PersonDetector(model.detector, cfg.objects.person_min_score,
+                                                           cfg.objects.person_max_tiles))
     cases, skipped, on_person = build_cases(scenes, objects, seed=seed)
     variants = variants or default_variants()
     held = _HeldPose()
-    pipes = [(name, DipPipeline(make(cfg), pose=held)) for name, make in variants]  # type: ignore[arg-type]
+    held_persons = _HeldPersons()
+    pipes = [(name, DipPipeline(make(cfg), pose=held, persons=held_persons))  # type: ignore[arg-type]
+             for name, make in variants]
     if finder_for is not None:
         for name, pipe in pipes:
             pipe.objects = finder_for(name, pipe.cfg, scenes)
@@ -354,6 +411,7 @@ def run_real_eval(cfg: Config, photos: Path = DEFAULT_PHOTOS, *,
                      leave=False):
         s = scenes[case.scene]
         held.current = s.pose
+        held_persons.current = s.persons
         assert case.image is not None
         for name, pipe in pipes:
             if pipe.cfg.dip.arm != s.side:
@@ -364,7 +422,7 @@ def run_real_eval(cfg: Config, photos: Path = DEFAULT_PHOTOS, *,
             point = None if t is None else (float(t.point[0]), float(t.point[1]))
             object_ms[name].append(res.timings_ms.get("object", 0.0))
             per[name].append({"picked": point is not None, "point": point,
-                              "hit": is_hit(case, point),
+                              "hit": is_hit(case, point), "person": on_people(s, point),
                               "score": None if t is None else float(t.score)})
     placed = [i for i, c in enumerate(cases) if c.kind]
     empty = [i for i, c in enumerate(cases) if not c.kind]
@@ -393,6 +451,10 @@ def run_real_eval(cfg: Config, photos: Path = DEFAULT_PHOTOS, *,
             "misses_at_photo_pick": _rate([same_as_empty(i) for i in placed
                                            if not r[i]["hit"]]),
             "empty_declined": _rate([not r[i]["picked"] for i in empty]),
+            "picked_person": _rate([r[i]["person"] for i in range(len(cases))]),
+            "picked_person_by_scene": {
+                s.name: _rate([r[i]["person"] for i, c in enumerate(cases) if c.scene == j])
+                for j, s in enumerate(scenes)},
             "object_ms_median": round(float(np.median(object_ms[name])), 2),
             "decline_sweep": _decline_sweep(r, placed, empty),
         }
@@ -428,7 +490,8 @@ def format_real(rep: dict[str, Any]) -> str:
     dist = [f"{k:g}" for k in rep["distances"]]
     ang = [f"{a:+g}" for a in rep["angles_deg"]]
     head = f"{'method':<44}{'hit':>8}" + "".join(f"{'d=' + d:>8}" for d in dist) + \
-        "".join(f"{a + '°':>8}" for a in ang) + f"{'empty: declined':>17}{'ms':>7}"
+        "".join(f"{a + '°':>8}" for a in ang) + f"{'empty: declined':>17}{'person':>8}" + \
+        f"{'ms':>7}"
     lines.append(head)
     for m in rep["methods"]:
         lines.append(
@@ -436,9 +499,11 @@ def format_real(rep: dict[str, Any]) -> str:
             + "".join(f"{_cell(m['by_distance'][d]):>8}" for d in dist)
             + "".join(f"{_cell(m['by_angle'][a]):>8}" for a in ang)
             + f"{m['empty_declined']['n']:>11}/{m['empty_declined']['of']:<5}"
-            + f"{m['object_ms_median']:>7.1f}")
+            + f"{m['picked_person']['n']:>8}" + f"{m['object_ms_median']:>7.1f}")
     lines += ["(hit: the pick on the object or within 1.5 × its radius; d: forearm lengths from "
-              "the wrist; °: off the forearm; ms: median object-stage time)", ""]
+              "the wrist; °: off the forearm; person: picks on a person, of all "
+              f"{rep['cases'] + rep['empty']} cases, target 0; ms: median object-stage time)",
+              ""]
     first = rep["methods"][0]
     mp = first["misses_at_photo_pick"]
     lines.append(f"{first['name']}: {mp['n']} of {mp['of']} misses pick what the photo alone "
@@ -452,6 +517,9 @@ def format_real(rep: dict[str, Any]) -> str:
         f"{k} {_cell(v)}" for k, v in first["by_object"].items()))
     lines.append(f"{first['name']}: by scene " + ", ".join(
         f"{k} {_cell(v)}" for k, v in first["by_scene"].items()))
+    lines.append(f"{first['name']}: picks on a person by scene " + ", ".join(
+        f"{k} {v['n']}/{v['of']}" for k, v in first["picked_person_by_scene"].items()
+        if v["n"]))
     poses = ", ".join(f"{s['name']} {s['arm']} {s['pose_error_forearms']}"
                       if s["pose_found"] else f"{s['name']} no pose" for s in rep["scenes"])
     lines.append(f"pose arm used and its worst joint vs the reference (forearms): {poses}")

@@ -1,8 +1,10 @@
 """One DIP step on one frame: pose → pointing arm → area of interest → object.
 
 This is the unit that ``dipd replay``, ``dipd bench`` and the daemon share, so the numbers the
-benchmark prints are the numbers the vehicle gets.  Each stage's time is measured with a
-monotonic clock; a stage that cannot run says why in ``DipResult.note``.
+benchmark prints are the numbers the vehicle gets. Between the area and the object, every person
+in the frame is found (its own ``persons`` timing) so that none can be the target. Each stage's
+time is measured with a monotonic clock; a stage that cannot run says why in
+``DipResult.note``.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import numpy as np
 from dipd.config import Config, DipConfig
 from dipd.geometry import AreaOfInterest, ArmChoice, area_of_interest, choose_arm
 from dipd.perception.objects import ObjectFinder, Target
+from dipd.perception.persons import Person, PersonDetector, PersonSource
 from dipd.perception.pose import BlazePose, Pose
 
 
@@ -26,6 +29,7 @@ class DipResult:
     arm: ArmChoice | None = None
     aoi: AreaOfInterest | None = None
     target: Target | None = None
+    persons: list[Person] = field(default_factory=list)  # everyone found (objects.exclude_persons)
     # Whether elbow and wrist reach pose.min_arm_visibility. The area and target are computed
     # either way (replay and eval want them); the daemon acts only on visible arms.
     arm_visible: bool = False
@@ -52,10 +56,18 @@ def aoi_from_config(
 class DipPipeline:
     """Pose, geometry and object finding with the settings of one :class:`Config`."""
 
-    def __init__(self, cfg: Config, *, static: bool = False, pose: BlazePose | None = None) -> None:
+    def __init__(self, cfg: Config, *, static: bool = False, pose: BlazePose | None = None,
+                 persons: PersonSource | None = None) -> None:
         self.cfg = cfg
         self.pose = pose or BlazePose(cfg.pose, static=static)
         self.objects = ObjectFinder(cfg.objects)
+        detector = getattr(self.pose, "detector", None)
+        if persons is None and detector is not None:
+            persons = PersonDetector(detector, cfg.objects.person_min_score,
+                                     cfg.objects.person_max_tiles)
+        # None: nothing finds people here (a stand-in pose stage given none); then only the
+        # diver's own skeleton is left out.
+        self.persons = persons
 
     def reset(self) -> None:
         self.pose.reset()
@@ -83,15 +95,21 @@ class DipPipeline:
             res.note = f"no area of interest: {exc}"
         t2 = clock()
         res.timings_ms["aoi"] = (t2 - t1) * 1e3
+        if res.aoi is not None and self.cfg.objects.exclude_persons and self.persons is not None:
+            res.persons = self.persons.find(frame_bgr, res.aoi)
+            t3 = clock()
+            res.timings_ms["persons"] = (t3 - t2) * 1e3
+            t2 = t3
         if res.aoi is not None:
-            res.target = self.objects.find(frame_bgr, res.aoi, landmarks=res.pose.landmarks)
+            res.target = self.objects.find(frame_bgr, res.aoi, landmarks=res.pose.landmarks,
+                                           persons=res.persons)
             if res.target is None:
                 res.note = f"no {self.cfg.objects.method} candidate in the area of interest"
         if not res.arm_visible:
             res.note = "; ".join(filter(None, [
                 f"{res.arm.side} elbow/wrist visibility {res.arm.visibility:.2f} below "
                 f"{self.cfg.pose.min_arm_visibility:.2f}", res.note]))
-        t3 = clock()
-        res.timings_ms["object"] = (t3 - t2) * 1e3
-        res.timings_ms["total"] = (t3 - t0) * 1e3
+        t4 = clock()
+        res.timings_ms["object"] = (t4 - t2) * 1e3
+        res.timings_ms["total"] = (t4 - t0) * 1e3
         return res

@@ -100,6 +100,12 @@ class Debouncer:
     def reset(self) -> None:
         self._window.clear()
 
+    def hold_open(self) -> None:
+        """A full window of pointing frames: open now, closed only after n − k + 1 frames
+        that do not point (after a mission: the gesture that started it must end first)."""
+        self._window.clear()
+        self._window.extend([True] * self.n)
+
 
 class PointingGate(abc.ABC):
     """Per-frame pointing detector; implementations may keep state between frames."""

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -34,6 +35,7 @@ import numpy as np
 
 from dipd.config import ObjectsConfig
 from dipd.geometry import AreaOfInterest
+from dipd.perception.persons import Person, on_person, others, persons_mask
 
 # SIFT drops keypoints within 5 px of the image edge and blurs across it; a margin around the
 # triangle's bounding box keeps results equal to a whole-frame search.
@@ -59,6 +61,17 @@ class SearchRegion:
     mask: np.ndarray  # uint8, 255 where the triangle is (minus the hand disc)
     hand: np.ndarray  # bool, True inside the hand disc
     exclusion_radius: float
+    persons: tuple[Person, ...] = ()  # masked out: a candidate on one is never chosen
+    person_margin: float = 0.0
+
+    def on_person(self, point: tuple[float, float]) -> bool:
+        return bool(self.persons) and on_person(self.persons, point, self.person_margin)
+
+    def allows(self, point: tuple[float, float]) -> bool:
+        """Whether ``point`` (frame pixels) lies on the mask: in the triangle, off every body."""
+        x, y = round(point[0]) - self.x0, round(point[1]) - self.y0
+        h, w = self.shape()
+        return 0 <= x < w and 0 <= y < h and bool(self.mask[y, x])
 
     def shape(self) -> tuple[int, int]:
         return self.mask.shape[0], self.mask.shape[1]
@@ -241,6 +254,16 @@ def exclude_body(region: SearchRegion, landmarks: np.ndarray, aoi: AreaOfInteres
     return dataclasses.replace(region, mask=mask)
 
 
+def exclude_persons(region: SearchRegion, persons: Sequence[Person], margin: float
+                    ) -> SearchRegion:
+    """``region`` without any person (bystanders too; see :mod:`dipd.perception.persons`)."""
+    if not persons:
+        return region
+    mask = region.mask.copy()
+    mask[persons_mask(persons, region.shape(), region.x0, region.y0, margin)] = 0
+    return dataclasses.replace(region, mask=mask, persons=tuple(persons), person_margin=margin)
+
+
 def local_contrast(image: np.ndarray, centres: np.ndarray, half: float) -> np.ndarray:
     """How much each centre's square (half-side ``half``) differs in colour from the ring
     around it (half-side 2·``half``): Euclidean distance of mean Lab colours (gray: of means).
@@ -291,17 +314,26 @@ class ObjectFinder:
 
     def find(
         self, frame: np.ndarray, aoi: AreaOfInterest, method: str | None = None,
-        landmarks: np.ndarray | None = None,
+        landmarks: np.ndarray | None = None, persons: Sequence[Person] = (),
     ) -> Target | None:
         """The object in ``aoi`` on a BGR or grayscale frame, or None when nothing qualifies.
 
         Only the triangle's neighbourhood is cropped and converted to gray. ``landmarks``
-        (the pose's 33 rows of x, y, z, visibility, …) let ``pointed`` leave the diver out.
+        (the pose's 33 rows of x, y, z, visibility, …) let ``pointed`` leave the diver out;
+        every one of ``persons`` is left out by every method (``exclude_persons``).
         """
         if frame.ndim not in (2, 3):
             raise ValueError(f"expected a BGR or grayscale frame, got shape {frame.shape}")
         h, w = frame.shape[:2]
-        region = search_region(aoi, w, h, self.cfg)
+        cfg = self.cfg
+        method = method or cfg.method
+        region = search_region(aoi, w, h, cfg)
+        # The diver who points is left out by the skeleton, everyone else by their box.
+        if region is not None and landmarks is not None and (
+                cfg.exclude_persons or (method == "pointed" and cfg.exclude_body)):
+            region = exclude_body(region, landmarks, aoi, cfg.body_width)
+        if region is not None and cfg.exclude_persons and persons:
+            region = exclude_persons(region, others(persons, landmarks), cfg.person_margin)
         if region is None or not region.mask.any():
             return None
         rh, rw = region.shape()
@@ -309,12 +341,7 @@ class ObjectFinder:
         colour = crop
         if crop.ndim == 3:
             crop = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
-        method = method or self.cfg.method
         if method == "pointed":
-            if landmarks is not None and self.cfg.exclude_body:
-                region = exclude_body(region, landmarks, aoi, self.cfg.body_width)
-                if not region.mask.any():
-                    return None
             return self._pointed_target(crop, colour, region, aoi, w, h)
         if method == "sift":
             return self._sift_target(crop, region, aoi, w, h)
@@ -375,6 +402,9 @@ class ObjectFinder:
             return None
         cands = self.pointed_candidates(kp, aoi)
         score = self.pointed_scores(cands, kp, colour, region, aoi)
+        if region.persons:  # a cluster of keypoints beside a person can centre on one
+            score = np.where([region.on_person((c.centre[0], c.centre[1])) for c in cands],
+                             -np.inf, score)
         i = int(np.argmax(score))
         if score[i] < self.cfg.min_score:
             return None
@@ -443,7 +473,8 @@ class ObjectFinder:
             else:  # an open edge chain: the mean of its points
                 c = (float(pts[:, 0].mean()), float(pts[:, 1].mean()))
             centre = (c[0] + region.x0, c[1] + region.y0)
-            if not aoi.contains(centre)[0]:
+            if not aoi.contains(centre)[0] or region.on_person(centre) or \
+                    (self.cfg.exclude_persons and not region.allows(centre)):
                 continue
             if math.dist(centre, (float(aoi.wrist[0]), float(aoi.wrist[1]))) < \
                     region.exclusion_radius:

@@ -11,14 +11,21 @@ state into which perception runs and whether thrust may be non-neutral (only in 
 * TARGET: an object was found; confirm it: found in ``confirm_k`` of the next ``confirm_n``
   frames with boxes overlapping the first candidate.  Then the tracker starts on it.
 * APPROACH: the controller drives toward the tracked box until it arrives, the track is lost
-  for ``lost_timeout_s``, or ``max_approach_s`` passes.
+  for ``lost_timeout_s``, ``max_approach_s`` passes, or a person comes into the path (outcome
+  ``person``: dipd never closes on a person).
 
-An operator stop wins from any state.
+The diver stays in command: the cancel gesture (``Percept.cancel`` in ``cancel_frames``
+consecutive frames) ends the mission from any state (outcome ``cancelled``); pointing
+``redirect_deg`` away from the candidate's direction during TARGET restarts the selection; and
+after any mission ends, a new one needs a new gesture: the gate must close before it counts as
+open again (a held pose never starts mission after mission). An operator stop wins from any
+state.
 """
 
 from __future__ import annotations
 
 import enum
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -42,11 +49,15 @@ class Percept:
     t: float  # the frame's monotonic capture time, seconds
     frame: int
     gate_open: bool = False  # IDLE: the (debounced) pointing gate is open
+    gate_closed: bool = False  # IDLE: the debounced gate itself is closed (the gesture ended)
+    cancel: bool | None = None  # not IDLE: this frame shows the cancel gesture (None: not looked)
+    pointing_angle: float | None = None  # POSE/TARGET: the pointing direction, rad
     arm_visible: bool = False  # POINTING and later: elbow and wrist visible enough
     target: Box | None = None  # POSE/TARGET: the object found in the area of interest
     track_ok: bool = False  # APPROACH: the tracker holds the target
     track_box: Box | None = None
     arrived: bool = False  # APPROACH: the controller says the target fills its share
+    person: str = ""  # APPROACH: why a person is in the path ("" = none): ends the approach
 
 
 @dataclass(frozen=True)
@@ -59,7 +70,7 @@ class Transition:
     t: float
     frame: int | None = None
     mission_ended: bool = False  # an approach ended (arrived, lost, capped or stopped)
-    outcome: str = ""  # "arrived", "lost", "timeout", "stopped", …
+    outcome: str = ""  # "arrived", "lost", "timeout", "stopped", "person", "cancelled", …
 
 
 def iou(a: Box, b: Box) -> float:
@@ -74,6 +85,7 @@ def iou(a: Box, b: Box) -> float:
 @dataclass
 class _Confirm:
     candidate: Box
+    angle: float | None = None  # the pointing direction when the candidate was found
     hits: deque[bool] = field(default_factory=deque)
     latest: Box | None = None
 
@@ -93,6 +105,9 @@ class Mission:
         self.target_box: Box | None = None  # confirmed box (APPROACH starts the tracker on it)
         self.missions_ended = 0
         self._confirm: _Confirm | None = None
+        self._cancel_frames = 0  # consecutive frames showing the cancel gesture
+        # After a mission ends the gate must close before it may start another one.
+        self.awaiting_new_gesture = False
 
     # ------------------------------------------------------------------ transitions
 
@@ -108,6 +123,9 @@ class Mission:
             self._confirm = None
         if dst in (State.IDLE, State.POINTING, State.POSE):
             self.target_box = None
+        if dst is State.IDLE and tr.src is not State.IDLE:
+            self.awaiting_new_gesture = True
+            self._cancel_frames = 0
         return tr
 
     def stop(self, reason: str, t: float) -> Transition | None:
@@ -153,9 +171,20 @@ class Mission:
         if timeout is not None:
             out.append(timeout)
         s = self.state
-        if s is State.IDLE and p.gate_open:
-            out.append(self._go(State.POINTING, "pointing gate open", p.t, p.frame))
-            s = self.state
+        if s is not State.IDLE:
+            if p.cancel is not None:
+                self._cancel_frames = self._cancel_frames + 1 if p.cancel else 0
+            if self._cancel_frames >= self.cfg.cancel_frames:
+                out.append(self._go(State.IDLE, f"cancel gesture in {self._cancel_frames} "
+                                    "frames: both forearms raised above the head", p.t, p.frame,
+                                    outcome="cancelled"))
+                return out
+        if s is State.IDLE:
+            if self.awaiting_new_gesture and p.gate_closed:
+                self.awaiting_new_gesture = False
+            if p.gate_open and not self.awaiting_new_gesture:
+                out.append(self._go(State.POINTING, "pointing gate open", p.t, p.frame))
+                s = self.state
         if s is State.POINTING and p.arm_visible:
             out.append(self._go(State.POSE, "elbow and wrist visible", p.t, p.frame))
             s = self.state
@@ -165,7 +194,7 @@ class Mission:
             if p.target is not None:
                 out.append(self._go(State.TARGET, f"object candidate at {list(p.target)}", p.t,
                                     p.frame))
-                self._confirm = _Confirm(p.target)
+                self._confirm = _Confirm(p.target, p.pointing_angle)
                 self._record(p.target)
                 self.last_progress = p.t
                 return out  # the candidate itself is the first of the n frames
@@ -175,7 +204,10 @@ class Mission:
                 out.append(tr)
             return out
         if s is State.APPROACH:
-            if p.arrived:
+            if p.person:
+                out.append(self._go(State.IDLE, f"a person in the path: {p.person}", p.t,
+                                    p.frame, outcome="person"))
+            elif p.arrived:
                 out.append(self._go(State.IDLE, "arrived: target fills its share of the image",
                                     p.t, p.frame, outcome="arrived"))
             elif p.track_ok:
@@ -194,6 +226,12 @@ class Mission:
     def _confirm_step(self, p: Percept) -> Transition | None:
         c = self._confirm
         assert c is not None
+        if c.angle is not None and p.pointing_angle is not None:
+            off = abs(math.remainder(p.pointing_angle - c.angle, math.tau))
+            if off > math.radians(self.cfg.redirect_deg):
+                return self._go(State.POSE, f"the diver points elsewhere: "
+                                f"{math.degrees(off):.0f}° from the candidate's direction",
+                                p.t, p.frame)
         self._record(p.target)
         if p.target is not None:
             self.last_progress = p.t

@@ -4,8 +4,14 @@ Each state needs different work, and the cheapest that answers its question:
 
 * IDLE: the pointing gate (pose gate: pose; SSD gate: the detector only);
 * POINTING: pose, to see the pointing arm's elbow and wrist;
-* POSE / TARGET: the whole DIP step (pose → area of interest → object);
-* APPROACH: the tracker only (tracker.type; the diver is no longer needed).
+* POSE / TARGET: the whole DIP step (pose → area of interest → persons → object);
+* APPROACH: the tracker, and at ``mission.person_check_hz`` the person detector over the
+  whole frame (a person in the path ends the approach) with, when it finds someone, the pose
+  (the cancel gesture).
+
+The cancel gesture is looked for on every frame that runs the pose. After a mission the
+debounced gate is held open, so that it reads closed only once the gesture has really ended
+(``Percept.gate_closed``: the mission needs that before it starts another one).
 
 Synchronous and free of threads, so it is tested frame by frame; the daemon runs it in its
 worker thread.  Frames from the simulator carry scripted landmarks instead of a real diver,
@@ -15,6 +21,7 @@ and then the pose model is not run (logged once).
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,10 +29,12 @@ from typing import Any
 import numpy as np
 
 from dipd.config import Config
-from dipd.geometry import choose_arm
+from dipd.geometry import choose_arm, pointing_angle
 from dipd.perception.blazepose import Roi
 from dipd.perception.dip import DipPipeline, DipResult
 from dipd.perception.gate import Debouncer, PointingGate, gate_from_config
+from dipd.perception.gestures import cancel_gesture
+from dipd.perception.persons import Person, person_in_path
 from dipd.perception.pose import BlazePose, Pose
 from dipd.perception.tracker import make_tracker
 from dipd.runtime.mission import Box, Percept, State
@@ -58,6 +67,10 @@ class _ScriptedPoseSource:
         h, w = frame_bgr.shape[:2]
         return scripted_pose(self.frame.landmarks, w, h)
 
+    def find(self, frame_bgr: np.ndarray, aoi: object = None) -> list[Person]:
+        """The simulator's scripted people (its frames carry them as they carry landmarks)."""
+        return list(getattr(self.frame, "persons", ()) or ())
+
 
 @dataclass
 class WorkResult:
@@ -68,6 +81,7 @@ class WorkResult:
     dip: DipResult | None = None
     gate_reason: str = ""
     track_reason: str = ""
+    person_reason: str = ""  # APPROACH: why a person in the path ends it ("" = none)
     frame_size: tuple[int, int] = (0, 0)
     timings_ms: dict[str, float] = field(default_factory=dict)
     image: np.ndarray | None = None  # the frame itself (not a copy), for frame sinks
@@ -82,7 +96,8 @@ class PerceptionWorker:
         self._model_pose = pose
         self._scripted = _ScriptedPoseSource()
         self._pipe_model: DipPipeline | None = None
-        self._pipe_scripted = DipPipeline(cfg, pose=self._scripted)  # type: ignore[arg-type]
+        self._pipe_scripted = DipPipeline(cfg, pose=self._scripted,  # type: ignore[arg-type]
+                                          persons=self._scripted)
         self.gate = gate or gate_from_config(cfg)
         self.debounce = Debouncer.from_config(cfg.gate)
         self.tracker = make_tracker(cfg.tracker)
@@ -90,6 +105,7 @@ class PerceptionWorker:
         self._last_image: np.ndarray | None = None
         self._warned_scripted = False
         self._last_state = State.IDLE
+        self._next_person_check = -math.inf  # APPROACH: frame time of the next person check
 
     def load_models(self) -> None:
         """Load (and hash-check) the pose models now rather than on the first real frame."""
@@ -127,9 +143,14 @@ class PerceptionWorker:
             dip = pipe.step(image, frame.t)
             res.dip = dip
             res.timings_ms.update((k, v) for k, v in dip.timings_ms.items() if k != "total")
+            angle = None
+            if dip.arm is not None and dip.arm_visible:
+                angle = pointing_angle(dip.arm.elbow, dip.arm.wrist)
             res.percept = Percept(frame.t, frame.index, arm_visible=dip.arm_visible,
                                   target=dip.target.box if dip.target is not None and
-                                  dip.arm_visible else None)
+                                  dip.arm_visible else None,
+                                  cancel=cancel_gesture(dip.pose, self.cfg.pose.min_arm_visibility),
+                                  pointing_angle=angle)
         self._last_image = image
         res.timings_ms["perception"] = (time.perf_counter() - t0) * 1e3
         res.image = image
@@ -137,8 +158,12 @@ class PerceptionWorker:
 
     def _on_state_change(self, old: State, new: State) -> None:
         if new is State.IDLE:
-            self.debounce.reset()
+            # The gesture that started the mission may still be held: the gate reads closed
+            # only after it has really ended (n − k + 1 frames without pointing).
+            self.debounce.hold_open()
             self.gate.reset()
+        if new is State.APPROACH:
+            self._next_person_check = -math.inf
         if old is State.APPROACH or new is not State.APPROACH:
             self._tracking = False
             self.tracker.stop()
@@ -151,7 +176,7 @@ class PerceptionWorker:
         reading = self.gate.observe(image, pose, frame.t)
         is_open = self.debounce.update(reading.pointing)
         res.gate_reason = reading.reason
-        res.percept = Percept(frame.t, frame.index, gate_open=is_open)
+        res.percept = Percept(frame.t, frame.index, gate_open=is_open, gate_closed=not is_open)
         if pose is not None:
             arm = choose_arm(pose.xy, pose.visibility, self.cfg.dip.arm,
                              self.cfg.pose.min_arm_visibility)
@@ -173,6 +198,29 @@ class PerceptionWorker:
             self._tracking = True
         tr = self.tracker.update(image)
         res.track_reason = tr.reason
-        res.percept = Percept(frame.t, frame.index, track_ok=tr.ok,
-                              track_box=tuple(int(v) for v in tr.box) if tr.ok else None)
+        track_box = tuple(int(v) for v in tr.box) if tr.ok else None
+        cancel = None
+        if frame.t >= self._next_person_check:
+            cancel = self._person_check(frame, image, track_box or box, res)
+        res.percept = Percept(frame.t, frame.index, track_ok=tr.ok, track_box=track_box,
+                              person=res.person_reason, cancel=cancel)
         return res
+
+    def _person_check(self, frame: Any, image: np.ndarray, box: Box | None,
+                      res: WorkResult) -> bool:
+        """The person detector over the whole frame: is anyone in the path? And the pose of
+        whoever it finds: the cancel gesture. Returns whether the gesture was seen."""
+        t0 = time.perf_counter()
+        mission = self.cfg.mission
+        self._next_person_check = frame.t + 1.0 / mission.person_check_hz
+        pipe = self._pipeline(frame)
+        persons = pipe.persons.find(image) if pipe.persons is not None else []
+        h, w = image.shape[:2]
+        res.person_reason = person_in_path(persons, box, (w, h), mission.person_max_share,
+                                           self.cfg.objects.person_margin)
+        cancel = False
+        if persons:
+            pose = pipe.pose.process(image, frame.t)
+            cancel = cancel_gesture(pose, self.cfg.pose.min_arm_visibility)
+        res.timings_ms["person_check"] = (time.perf_counter() - t0) * 1e3
+        return cancel
