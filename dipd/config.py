@@ -490,6 +490,11 @@ class CameraConfig:
     reopen_backoff_s: float = _f(0.5, "first wait before reopening a lost camera", gt=0.0)
     reopen_backoff_max_s: float = _f(5.0, "longest wait between reopen attempts", gt=0.0,
                                      max=60.0)
+    sim_scene: Literal["buoy", "intruder"] = _f(
+        "buoy", "sim: buoy (a diver points at a buoy); intruder: the same, and a second diver "
+        "swims into the path during the approach (it must end: outcome person)",
+        choices=("buoy", "intruder"),
+    )
     allow_simulated_with_real_link: bool = _f(
         False,
         "let a sim or script camera drive a real link (serial, mavlink, can): bench and SITL "

@@ -226,6 +226,17 @@ def test_debouncer_reset_and_bad_arguments() -> None:
         Debouncer(0, 3)
 
 
+@pytest.mark.parametrize(("k", "n"), [(3, 5), (1, 1), (5, 5), (2, 4)])
+def test_debouncer_held_open_closes_only_after_n_minus_k_plus_one_quiet_frames(k, n) -> None:
+    d = Debouncer(k, n)
+    d.hold_open()
+    assert d.open
+    closes = [not d.update(False) for _ in range(n)]
+    assert closes.index(True) == n - k  # the (n − k + 1)-th frame without pointing
+    d.hold_open()
+    assert all(d.update(True) for _ in range(3 * n))  # a held pose keeps it open
+
+
 # --------------------------------------------------------------------------------------------
 # SSD gate on tiny ONNX models
 # --------------------------------------------------------------------------------------------

@@ -18,6 +18,7 @@ from dipd.sources.scripted import (
     OBJECT_BGR,
     Script,
     ScriptedCamera,
+    cancel_pose,
     load_script,
     parse_keyframe,
     pointing_pose,
@@ -248,3 +249,33 @@ def test_frames_carry_grain_and_a_frozen_keyframe_repeats_the_last_one(tmp_path:
     assert np.array_equal(images[-1], images[-2])  # frozen: the same buffer again
     with pytest.raises(CameraError, match="frozen must be true or false"):
         load_script(write(tmp_path, [{"t": 0.0, "frozen": "yes"}]))
+
+
+def test_persons_are_parsed_held_and_attached_to_frames(tmp_path: Path) -> None:
+    person = [300.0, 100.0, 340.0, 140.0, 320.0, 300.0]
+    path = write(tmp_path, [{"t": 0.0, "object": box(40)},
+                            {"t": 0.2, "object": box(40), "persons": [person]},
+                            {"t": 0.4, "object": box(40)}])
+    clock = FakeClock()
+    cam = camera(path, clock)
+    cam.open()
+    rows = [cam.read(1.0).persons for _ in range(5)]  # script times 0, 0.1, … 0.4
+    assert [len(r) for r in rows] == [0, 0, 1, 1, 0]
+    assert rows[2][0].tolist() == person
+    with pytest.raises(ValueError, match="a person"):
+        parse_keyframe({"t": 0, "persons": [[1, 2, 3]]})
+    with pytest.raises(ValueError, match="x1 > x0"):
+        parse_keyframe({"t": 0, "persons": [[10, 0, 5, 5, 0, 0]]})
+
+
+def test_cancel_pose_is_the_cancel_gesture_and_not_a_point() -> None:
+    from dipd.perception.gestures import cancel_gesture
+
+    cfg = Config()
+    up = scripted_pose(np.array(cancel_pose(pointing_pose(TARGET))), 640, 480)
+    assert cancel_gesture(up, cfg.pose.min_arm_visibility)
+    assert not cancel_gesture(scripted_pose(np.array(pointing_pose(TARGET)), 640, 480),
+                              cfg.pose.min_arm_visibility)
+    gate = PoseGate(cfg.gate, cfg.pose.min_arm_visibility)
+    frame = np.zeros((480, 640, 3), np.uint8)
+    assert not any(gate.observe(frame, up, t).pointing for t in (0.0, 0.1, 0.2))

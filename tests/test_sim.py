@@ -326,3 +326,72 @@ def test_camshift_holds_the_buoy_while_the_vehicle_turns() -> None:
     wx, wy = window[0] + window[2] / 2, window[1] + window[3] / 2
     assert abs(wx - truth.object_centre[0]) < 10 and abs(wy - truth.object_centre[1]) < 10
     assert window[2] * window[3] < 2.0 * truth.object_box[2] * truth.object_box[3]
+
+
+# ---- the intruder scene: a second diver swims into the path ------------------------------
+
+
+def test_the_intruder_appears_only_after_the_approach_begins_and_enters_the_path() -> None:
+    cam = SimCamera(dataclasses.replace(SIM, sim_scene="intruder"))
+    assert cam.params.intruder
+    for _ in range(60):  # 2 s without thrust: nobody
+        f = cam.step(1 / 30, NEUTRAL)
+        assert f.persons is not None and len(f.persons) == 0
+    faces = []
+    for _ in range(150):  # 5 s of a gentle approach
+        f = cam.step(1 / 30, Setpoint(surge=0.2))
+        if len(f.persons):
+            faces.append(f.persons[0])
+    assert faces, "the second diver never came into view"
+    first, last = faces[0], faces[-1]
+    buoy_x = centre(cam)[0]
+    # It swims into the line of sight to the buoy (between the vehicle and it) ...
+    assert abs((last[0] + last[2]) / 2 - buoy_x) < (last[2] - last[0]) / 2
+    assert abs((first[0] + first[2]) / 2 - buoy_x) > (first[2] - first[0]) / 2
+    assert (last[2] - last[0]) > (first[2] - first[0])  # ... and grows as the vehicle closes
+    assert cam.last_truth.intruder_box is not None
+
+
+def test_the_buoy_scene_has_no_intruder() -> None:
+    cam = sim()
+    for _ in range(90):
+        f = cam.step(1 / 30, Setpoint(surge=0.3))
+        assert f.persons is not None and len(f.persons) == 0
+
+
+@pytest.mark.timeout(120)
+def test_the_daemon_never_closes_on_the_intruder(blazepose, tmp_path) -> None:
+    """config/sim_intruder.yaml end to end: the approach ends on the person (neutral, then
+    disarm), never arrives, and the buoy scene of config/sim.yaml still arrives."""
+    import asyncio
+    from pathlib import Path
+
+    from dipd.config import load_config
+    from dipd.links.fake import FakeLink
+    from dipd.runtime.daemon import Daemon
+    from dipd.runtime.perception import PerceptionWorker
+    from dipd.sources.factory import make_camera
+    from dipd.telemetry import Telemetry
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = load_config(root / "config" / "sim_intruder.yaml")
+    cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, missions=1),
+                              telemetry=dataclasses.replace(cfg.telemetry, path=""))
+    link = FakeLink(cfg.link)
+    cam = make_camera(cfg.camera, thrust=link.current_setpoint)
+    daemon = Daemon(cfg, cam, link, worker=PerceptionWorker(cfg, pose=blazepose),
+                    telemetry=Telemetry(tmp_path / "telemetry.jsonl"))
+
+    async def go() -> int:
+        asyncio.get_running_loop().call_later(60, daemon.request_stop, "test")
+        return await daemon.run()
+
+    assert asyncio.run(go()) == 0
+    assert daemon.stats.outcomes == ["person"]
+    last = daemon.stats.transitions[-1]
+    assert last.src.value == "APPROACH" and "person" in last.reason
+    sps = [e for e in link.commands if e.event == "setpoint"]
+    assert sps[-1].requested == (0, 0, 0) and link.commands[-1].event == "disarm"
+    assert link.board.outputs == (0, 0, 0) and not link.board.armed
+    truth = cam.last_truth
+    assert truth.intruder_box is not None and truth.area_ratio < 0.1  # far from the buoy

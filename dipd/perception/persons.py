@@ -171,6 +171,29 @@ class PersonSource(Protocol):
         ...
 
 
+def from_rows(rows: np.ndarray | None) -> list[Person]:
+    """People from (N, 6) rows of face box x0, y0, x1, y1 and mid-hip x, y (a script's)."""
+    if rows is None:
+        return []
+    return [Person((r[0], r[1], r[2], r[3]), (r[4], r[5]), 1.0)
+            for r in np.asarray(rows, dtype=np.float64).reshape(-1, 6)]
+
+
+def from_landmarks(landmarks: np.ndarray, visibility_col: int = 2) -> Person | None:
+    """The person a detector would find where a scripted pose is (face box about twice the
+    head's landmark spread, as BlazePose's detector draws it); None if the head is unseen."""
+    lm = np.asarray(landmarks, dtype=np.float64)
+    head = lm[:11][lm[:11, visibility_col] >= 0.5, :2]
+    if not len(head):
+        return None
+    c = head.mean(axis=0)
+    shoulders = np.hypot(*(lm[11, :2] - lm[12, :2]))
+    half = max(float(np.ptp(head, axis=0).max()), 0.5 * float(shoulders), 4.0)
+    hip = (lm[23, :2] + lm[24, :2]) / 2.0
+    return Person((c[0] - half, c[1] - half, c[0] + half, c[1] + half),
+                  (float(hip[0]), float(hip[1])), 1.0)
+
+
 def _from_detections(dets: Sequence[object], dx: float = 0.0, dy: float = 0.0) -> list[Person]:
     out = []
     for d in dets:

@@ -34,7 +34,7 @@ from dipd.perception.blazepose import Roi
 from dipd.perception.dip import DipPipeline, DipResult
 from dipd.perception.gate import Debouncer, PointingGate, gate_from_config
 from dipd.perception.gestures import cancel_gesture
-from dipd.perception.persons import Person, person_in_path
+from dipd.perception.persons import Person, from_landmarks, from_rows, person_in_path
 from dipd.perception.pose import BlazePose, Pose
 from dipd.perception.tracker import make_tracker
 from dipd.runtime.mission import Box, Percept, State
@@ -68,8 +68,12 @@ class _ScriptedPoseSource:
         return scripted_pose(self.frame.landmarks, w, h)
 
     def find(self, frame_bgr: np.ndarray, aoi: object = None) -> list[Person]:
-        """The simulator's scripted people (its frames carry them as they carry landmarks)."""
-        return list(getattr(self.frame, "persons", ()) or ())
+        """The scripted people (the frames carry them as they carry landmarks), and the scripted
+        diver, whom the detector would find too."""
+        found = from_rows(getattr(self.frame, "persons", None))
+        lms = getattr(self.frame, "landmarks", None)
+        diver = None if lms is None else from_landmarks(lms)
+        return found if diver is None else [*found, diver]
 
 
 @dataclass
@@ -112,7 +116,8 @@ class PerceptionWorker:
         self._pipeline(None)
 
     def _pipeline(self, frame: Any) -> DipPipeline:
-        if getattr(frame, "landmarks", None) is not None:
+        if getattr(frame, "landmarks", None) is not None or \
+                getattr(frame, "persons", None) is not None:
             if not self._warned_scripted:
                 log.warning("simulated camera: the diver's landmarks are scripted; the pose "
                             "model is not run on the drawn diver (replay exercises it)")

@@ -67,6 +67,9 @@ class CameraFrame:
     image: np.ndarray  # BGR uint8
     source: str  # device, file/frame name, or "sim"
     landmarks: np.ndarray | None = None  # simulator only: scripted pose, (33, 3) x, y, visibility
+    # simulator and script only: the people a detector would find, (N, 6) face box x0, y0, x1, y1
+    # and mid-hip x, y (dipd.perception.persons.Person)
+    persons: np.ndarray | None = None
 
 
 @dataclass

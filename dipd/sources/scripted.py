@@ -13,6 +13,10 @@ machine; a script does not.  Each line of the script is a keyframe::
 * ``landmarks``: the diver's 33 BlazePose landmarks in pixels, attached to the frame as
   ``CameraFrame.landmarks`` (the daemon then uses them in place of the pose model, and logs
   that), held until the next keyframe.  Absent or null: no diver in view.
+* ``persons`` (optional): the people a person detector would find, each ``[x0, y0, x1, y1,
+  hip_x, hip_y]`` (face box and mid-hip, pixels), held until the next keyframe, as
+  ``CameraFrame.persons`` (the daemon uses them in place of the detector, which cannot see a
+  drawing; the scripted diver counts as one by their landmarks). Not drawn.
 * ``object``: the box of the thing the diver points at.  It is *drawn* (a saturated orange
   disc with a dark centre, on a plain grey frame), so SIFT finds it and CAMShift tracks it for
   real; between two keyframes that both have an object, the box is interpolated linearly.
@@ -80,6 +84,7 @@ class Keyframe:
     outage_s: float | None = None  # None: no outage at this keyframe
     outage_forever: bool = False
     frozen: bool = False  # from here on the camera repeats its last picture
+    persons: np.ndarray | None = None  # (N, 6) face box and mid-hip of each scripted person
 
 
 def _number_list(value: Any, n: int, what: str) -> list[float]:
@@ -97,10 +102,10 @@ def parse_keyframe(record: Any) -> Keyframe:
     """A :class:`Keyframe` from one decoded JSON line; ``ValueError`` says what is wrong."""
     if not isinstance(record, dict):
         raise ValueError("each line must be a JSON object")
-    unknown = set(record) - {"t", "landmarks", "object", "outage_s", "frozen"}
+    unknown = set(record) - {"t", "landmarks", "object", "outage_s", "frozen", "persons"}
     if unknown:
         raise ValueError(f"unknown key(s) {sorted(unknown)} "
-                         "(t, landmarks, object, outage_s, frozen)")
+                         "(t, landmarks, object, persons, outage_s, frozen)")
     frozen = record.get("frozen", False)
     if not isinstance(frozen, bool):
         raise ValueError(f"frozen must be true or false, got {frozen!r}")
@@ -131,7 +136,16 @@ def parse_keyframe(record: Any) -> Keyframe:
             (outage_s,) = _number_list([value], 1, "outage_s")
             if outage_s <= 0:
                 raise ValueError(f"outage_s must be positive (or null: for ever), got {value}")
-    return Keyframe(t, landmarks, box, outage_s, forever, frozen)
+    people = record.get("persons")
+    persons = None
+    if people is not None:
+        if not isinstance(people, list):
+            raise ValueError("persons must be a list of [x0, y0, x1, y1, hip_x, hip_y]")
+        persons = np.array([_number_list(p, 6, "a person") for p in people],
+                           dtype=np.float64).reshape(-1, 6)
+        if ((persons[:, 2] <= persons[:, 0]) | (persons[:, 3] <= persons[:, 1])).any():
+            raise ValueError(f"a person's face box must have x1 > x0 and y1 > y0: {people!r}")
+    return Keyframe(t, landmarks, box, outage_s, forever, frozen, persons)
 
 
 def load_script(path: str | Path) -> list[Keyframe]:
@@ -303,8 +317,9 @@ class ScriptedCamera(CameraSource):
             self._last_image = image
         self._n += 1
         self._count(captured=1, delivered=1)
+        persons = kf.persons.copy() if kf.persons is not None else np.zeros((0, 6))
         return CameraFrame(self._next_index(), self._clock(), image, f"script@{t:.3f}",
-                           None if landmarks is None else landmarks.copy())
+                           None if landmarks is None else landmarks.copy(), persons)
 
     def _hang(self, timeout: float) -> None:
         """What a hung device does: nothing arrives within the read timeout."""
@@ -353,5 +368,20 @@ def pointing_pose(target: tuple[float, float], shoulder: tuple[float, float] = (
     return [[round(float(x), 2), round(float(y), 2), visibility] for x, y in pts]
 
 
-__all__ = ["Keyframe", "Script", "ScriptedCamera", "load_script", "parse_keyframe",
-           "pointing_pose", "render"]
+def cancel_pose(landmarks: list[list[float]]) -> list[list[float]]:
+    """``landmarks`` (e.g. a :func:`pointing_pose`) with both forearms raised above the head:
+    the cancel gesture (docs/daemon.md)."""
+    pts = np.array(landmarks, dtype=np.float64)
+    width = float(np.hypot(*(pts[11, :2] - pts[12, :2])))
+    for sh, el, wr, hand in ((11, 13, 15, (17, 19, 21)), (12, 14, 16, (18, 20, 22))):
+        out = -1.0 if sh == 11 else 1.0  # left shoulder is image-left of the right one here
+        out = out if pts[11, 0] < pts[12, 0] else -out
+        pts[el, :2] = pts[sh, :2] + (out * 0.3 * width, -0.8 * width)
+        pts[wr, :2] = pts[el, :2] + (0.0, -0.8 * width)
+        for i in hand:
+            pts[i, :2] = pts[wr, :2] + (0.0, -0.15 * width)
+    return [[round(float(x), 2), round(float(y), 2), float(v)] for x, y, v in pts]
+
+
+__all__ = ["Keyframe", "Script", "ScriptedCamera", "cancel_pose", "load_script",
+           "parse_keyframe", "pointing_pose", "render"]

@@ -5,7 +5,10 @@ position in the horizontal plane; a background panorama (water gradient, light s
 sandy floor) computed once and cropped by heading; drifting particles; an orange buoy with a
 white band and black marks (strong SIFT blobs, a clear Canny outline, a hue CAMShift can hold);
 and a diver drawn from the projections of a 33-point BlazePose skeleton whose right forearm
-points at the buoy, with a small human pointing error.
+points at the buoy, with a small human pointing error. Scene ``intruder``
+(``camera.sim_scene``): a second diver swims into the path once the approach has begun; the
+frames carry the person detector's scripted answer (``CameraFrame.persons``), as they carry
+the landmarks.
 
 No licence-clean photo of a pointing person can be shipped and the real pose models cannot see
 a drawn figure, so each frame carries those projected landmarks (``CameraFrame.landmarks``,
@@ -68,6 +71,14 @@ class SimParams:
     particles: int = 160
     noise: int = 4  # sensor grain, peak-to-peak grey levels
     min_standoff_m: float = 0.3  # the vehicle stops this far from the buoy's surface
+    # A second diver who swims into the path once the approach has begun (scene "intruder"):
+    # from this far to the side of the vehicle → buoy line, across it at this speed, this far
+    # along it from the vehicle's start, starting this long after the first thrust.
+    intruder: bool = False
+    intruder_after_s: float = 1.0
+    intruder_along_m: float = 2.2
+    intruder_side_m: float = 1.6
+    intruder_speed_mps: float = 0.8
 
 
 @dataclass
@@ -95,6 +106,7 @@ class SimTruth:
     area_ratio: float  # clipped box area / image area
     diver_visible: bool  # landmarks were provided
     state: VehicleState
+    intruder_box: tuple[int, int, int, int] | None = None  # the second diver's face box, if seen
 
 
 # --------------------------------------------------------------------------------------------
@@ -288,6 +300,7 @@ class SimScene:
         self._particle_gain = rng.uniform(10.0, 35.0, p.particles)
         self._jitter = np.random.default_rng(p.seed + 1)
         self._grain_rng = np.random.default_rng(p.seed + 2)
+        self._thrust_since: float | None = None  # scene time of the first non-neutral thrust
 
     # ---- dynamics --------------------------------------------------------------------------
 
@@ -297,6 +310,8 @@ class SimScene:
         if not dt > 0:
             return
         dt = min(dt, 0.5)  # a stalled caller must not teleport the vehicle
+        if self._thrust_since is None and sp != NEUTRAL:
+            self._thrust_since = s.t
         n = max(1, math.ceil(dt / 0.02))
         h = dt / n
         k = 1.0 - math.exp(-h / p.time_constant_s)
@@ -318,6 +333,46 @@ class SimScene:
                 nx, ny = s.x, s.y
             s.x, s.y, s.z = nx, ny, nz
         s.t += dt
+
+    def intruder(self) -> np.ndarray | None:
+        """The second diver's 33 world points now (scene ``intruder``), or None (not yet)."""
+        p = self.params
+        if not p.intruder or self._thrust_since is None:
+            return None
+        swum = (self.state.t - self._thrust_since - p.intruder_after_s) * p.intruder_speed_mps
+        if swum < 0:
+            return None
+        line = _unit(np.array([self.object[0], self.object[1], 0.0]))
+        across = np.array([-line[1], line[0], 0.0])
+        side = p.intruder_side_m - min(swum, p.intruder_side_m)  # stops on the line
+        hips = line * p.intruder_along_m + across * side + (0.0, 0.0, p.object_depth_m)
+        facing = -line
+        right = np.array([-facing[1], facing[0], 0.0])
+        up = np.array([0.0, 0.0, -1.0])
+        pts = np.zeros((NUM_LANDMARKS, 3))
+        for i, (r, u, fw) in _BODY.items():
+            pts[i] = hips + r * right + u * up + fw * facing
+        for e, w in ((14, 16), (13, 15)):  # both arms hang down
+            sh = pts[e - 2]
+            pts[e], pts[w] = sh - 0.30 * up, sh - 0.57 * up
+        pts[[18, 20, 22]] = pts[16] - 0.08 * up
+        pts[[17, 19, 21]] = pts[15] - 0.08 * up
+        return pts
+
+    def persons(self, uv: np.ndarray, fwd: np.ndarray) -> np.ndarray:
+        """What a person detector would report of the second diver: (N, 6) face box and mid-hip
+        in pixels (N = 0 or 1)."""
+        if not (fwd > 0.2).all():
+            return np.zeros((0, 6))
+        d = float(np.median(fwd))
+        half = 0.18 * self.f / d  # the detector's box is about twice the head
+        head = (uv[7] + uv[8]) / 2.0
+        hip = (uv[23] + uv[24]) / 2.0
+        row = np.array([[head[0] - half, head[1] - half, head[0] + half, head[1] + half,
+                         hip[0], hip[1]]])
+        inside = row[0, 2] > 0 and row[0, 0] < self.width and row[0, 3] > 0 and \
+            row[0, 1] < self.height
+        return row if inside else np.zeros((0, 6))
 
     # ---- projection ------------------------------------------------------------------------
 
@@ -463,24 +518,40 @@ class SimScene:
 
     def render(self) -> tuple[np.ndarray, np.ndarray | None, SimTruth]:
         """The frame for the current state, the scripted landmarks and the ground truth."""
+        return self.render_all()[:3]
+
+    def render_all(self) -> tuple[np.ndarray, np.ndarray | None, SimTruth, np.ndarray]:
+        """:meth:`render` and the scripted person detections of the second diver (N, 6)."""
         img = np.empty((self.height, self.width, 3), np.uint8)
         self._background(img)
         truth = self.truth()
         uv, fwd = self.project(self.diver)
         diver_drawn = bool((fwd > 0.2).all())
-        buoy_first = truth.object_distance_m >= float(np.median(fwd))
-        if buoy_first:
-            self._draw_buoy(img, truth)
+        # Far to near: buoy, divers.
+        layers: list[tuple[float, Callable[[], None]]] = [
+            (truth.object_distance_m, lambda: self._draw_buoy(img, truth))]
         if diver_drawn:
-            self._draw_diver(img, uv, fwd)
-        if not buoy_first:
-            self._draw_buoy(img, truth)
+            layers.append((float(np.median(fwd)), lambda: self._draw_diver(img, uv, fwd)))
+        persons = np.zeros((0, 6))
+        other = self.intruder()
+        if other is not None:
+            ouv, ofwd = self.project(other)
+            if (ofwd > 0.2).all():
+                layers.append((float(np.median(ofwd)),
+                               lambda: self._draw_diver(img, ouv, ofwd)))
+                persons = self.persons(ouv, ofwd)
+        for _d, draw in sorted(layers, key=lambda layer: -layer[0]):
+            draw()
         cv2.multiply(img, self._vignette, dst=img, scale=1.0 / 255.0)
         ox, oy = self._grain_rng.integers(0, GRAIN_PAD, 2)
         add_grain(img, self._grain, int(ox), int(oy))
         lms = self.landmarks(uv, fwd) if diver_drawn else None
-        truth = dataclasses.replace(truth, diver_visible=lms is not None)
-        return img, lms, truth
+        face = None
+        if len(persons):
+            x0, y0, x1, y1 = (round(float(v)) for v in persons[0, :4])
+            face = (x0, y0, x1 - x0, y1 - y0)
+        truth = dataclasses.replace(truth, diver_visible=lms is not None, intruder_box=face)
+        return img, lms, truth, persons
 
 
 def _pt(p: np.ndarray) -> tuple[int, int]:
@@ -515,6 +586,8 @@ class SimCamera(CameraSource):
         self._thrust = thrust or (lambda: NEUTRAL)
         self._clock = clock
         self._sleep = sleep
+        if params is None:
+            params = SimParams(intruder=cfg.sim_scene == "intruder")
         self.scene = SimScene(cfg.width, cfg.height, params)
         self._open = False
         self._pacer: Pacer | None = None
@@ -565,11 +638,11 @@ class SimCamera(CameraSource):
 
     def _frame(self, sp: Setpoint, dt: float, t: float | None) -> CameraFrame:
         self.scene.step(sp, dt)
-        image, lms, truth = self.scene.render()
+        image, lms, truth, persons = self.scene.render_all()
         self.last_truth = truth
         self._count(captured=1, delivered=1)
         return CameraFrame(self._next_index(), self.scene.state.t if t is None else t, image,
-                           "sim", lms)
+                           "sim", lms, persons)
 
 
 __all__ = [

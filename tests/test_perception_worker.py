@@ -1,0 +1,92 @@
+"""What the perception worker reports per state: the gate after a mission, the cancel gesture,
+the person check during the approach (scripted frames: no model is needed)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from dipd.config import Config
+from dipd.runtime.mission import Mission, State
+from dipd.runtime.perception import PerceptionWorker
+from dipd.sources.camera import CameraFrame
+from dipd.sources.scripted import cancel_pose, pointing_pose, render
+
+TARGET = (437.0, 240.0)
+BOX = (407, 210, 60, 60)
+POINTING = np.array(pointing_pose(TARGET))
+NOBODY = np.zeros((0, 6))
+# A person whose face box fills the middle of the frame (far more than 4 % with the torso).
+CLOSE = np.array([[270.0, 150.0, 370.0, 250.0, 320.0, 420.0]])
+
+
+def frame(i: int, landmarks: np.ndarray | None = POINTING, persons: np.ndarray = NOBODY,
+          fps: float = 10.0) -> CameraFrame:
+    img = render(640, 480, (407.0, 210.0, 60.0, 60.0))
+    return CameraFrame(i, i / fps, img, "test", landmarks, persons)
+
+
+def test_a_held_pose_keeps_the_gate_open_after_a_mission_so_no_new_one_starts() -> None:
+    cfg = Config()
+    worker, mission = PerceptionWorker(cfg), Mission(cfg.mission)
+    i = 0
+    for _ in range(6):  # the gesture opens the gate: a mission starts
+        res = worker.process(frame(i), mission.state, None)
+        mission.on_percept(res.percept)
+        i += 1
+    assert mission.state is not State.IDLE
+    mission.reset("the mission ends", i / 10.0)
+    for _ in range(30):  # the diver holds the same pose: 3 s
+        res = worker.process(frame(i), mission.state, None)
+        assert res.percept.gate_open and not res.percept.gate_closed
+        assert mission.on_percept(res.percept) == []
+        i += 1
+    for _ in range(3):  # the arm comes down: the gate closes
+        res = worker.process(frame(i, landmarks=None), mission.state, None)
+        mission.on_percept(res.percept)
+        i += 1
+    assert res.percept.gate_closed and not mission.awaiting_new_gesture
+    started = []
+    for _ in range(6):  # a new gesture: a new mission
+        res = worker.process(frame(i), mission.state, None)
+        started += mission.on_percept(res.percept)
+        i += 1
+    assert started and started[0].dst is State.POINTING
+
+
+def test_the_cancel_gesture_is_seen_on_every_pose_frame() -> None:
+    worker = PerceptionWorker(Config())
+    up = np.array(cancel_pose(pointing_pose(TARGET)))
+    assert worker.process(frame(0, up), State.POSE, None).percept.cancel is True
+    assert worker.process(frame(1), State.POSE, None).percept.cancel is False
+
+
+def test_the_person_check_runs_at_its_rate_and_names_a_person_in_the_path() -> None:
+    cfg = Config()
+    cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission,
+                                                               person_check_hz=2.0))
+    worker = PerceptionWorker(cfg)
+    worker.process(frame(0), State.TARGET, None)
+    checks, reasons = [], []
+    for i in range(1, 21):  # 2 s at 10 fps, a close person in the middle throughout
+        res = worker.process(frame(i, landmarks=None, persons=CLOSE), State.APPROACH, BOX)
+        checks.append("person_check" in res.timings_ms)
+        reasons.append(res.percept.person)
+    assert sum(checks) == 4  # 2 Hz over 2 s
+    assert all(r for r, c in zip(reasons, checks, strict=True) if c)
+    assert "image centre" in reasons[0]
+    assert not any(r for r, c in zip(reasons, checks, strict=True) if not c)
+
+
+def test_the_approach_goes_on_past_a_small_person_and_sees_the_diver_cancel() -> None:
+    worker = PerceptionWorker(Config())
+    worker.process(frame(0), State.TARGET, None)
+    far = np.array([[600.0, 20.0, 612.0, 32.0, 606.0, 60.0]])
+    res = worker.process(frame(1, landmarks=None, persons=far), State.APPROACH, BOX)
+    assert res.percept.track_ok and res.percept.person == "" and res.percept.cancel is False
+    worker = PerceptionWorker(Config())
+    worker.process(frame(0), State.TARGET, None)
+    up = np.array(cancel_pose(pointing_pose(TARGET)))
+    res = worker.process(frame(1, landmarks=up), State.APPROACH, BOX)
+    assert res.percept.cancel is True  # the diver, in view, found by the check
