@@ -58,6 +58,10 @@ objects:                      # the object inside the triangle
   distance_prior: false       # pointed: also divide by the distance from the wrist
   exclude_body: true          # pointed: leave the diver's skeleton out of the search
   body_width: 0.45            # pointed: half-width of the excluded limbs, in forearms
+  exclude_persons: true       # never pick a person: everyone the detector finds is masked out
+  person_margin: 0.25         # margin around a person's face box and torso, in face sizes
+  person_max_tiles: 12        # detector tiles over the area of interest (small people, crowds)
+  person_min_score: 0.3       # detector score from which a detection is kept out
   contrast: false             # pointed: also weight by colour contrast with the surroundings
   contrast_radius: 0.4        # pointed: that square's half-side, in forearms
   min_score: 0.0              # pointed: a best score below this means "nothing there"
@@ -77,6 +81,7 @@ gate:                         # IDLE → POINTING: is a diver pointing?
   type: pose                  # pose: from the arm's pose; ssd: a pointing-diver detector model
   k: 3                        # open when k of the last n frames say pointing
   n: 5
+  max_spread_deg: 20.0        # no object while the pointing direction spreads more (held point)
   pose:
     min_extension: 0.8        # arm straightness |w − s| / (|e − s| + |w − e|)
     min_forearm: 15.0         # px at 640×480
@@ -165,6 +170,7 @@ camera:
   reopen_backoff_s: 0.5       # a lost camera is reopened after 0.5 s, 1 s, 2 s … up to the max
   reopen_backoff_max_s: 5.0
   allow_simulated_with_real_link: false  # sim/script camera driving real thrusters: benches only
+  sim_scene: buoy             # sim: buoy, or intruder (a second diver swims into the path)
 
 link:                         # the thrusters
   type: mavlink               # the real LoCO: ArduSub on a Pixhawk. fake, serial, mavlink, can
@@ -214,6 +220,10 @@ mission:                      # the state machine
   lost_timeout_s: 1.0         # track lost this long → neutral, IDLE
   max_approach_s: 120.0
   missions: 0                 # stop after this many missions (0 = run until stopped)
+  cancel_frames: 2            # both forearms raised above the head in this many frames: cancelled
+  redirect_deg: 25.0          # TARGET: pointing this far elsewhere restarts the selection
+  person_check_hz: 3.0        # APPROACH: how often the person detector looks at the path
+  person_max_share: 0.04      # a person over the box or centre above this share: outcome person
 
 watchdog:                     # every watchdog ends in neutral thrust
   frame_timeout_ms: 400       # no frame → neutral, IDLE, camera reopened (< the board's failsafe)

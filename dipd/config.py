@@ -385,6 +385,11 @@ class GateConfig:
     )
     k: int = _f(3, "debounce: the gate opens when k of the last n frames say pointing", min=1)
     n: int = _f(5, "debounce window in frames", min=1)
+    max_spread_deg: float = _f(
+        20.0, "no object is chosen while the pointing direction over the last n frames spreads "
+        "more than this (circular standard deviation, degrees): a point is read once held",
+        gt=0.0, max=180.0,
+    )
     pose: PoseGateConfig = field(default_factory=PoseGateConfig, metadata={"doc": "pose gate"})
     ssd: SsdGateConfig = field(default_factory=SsdGateConfig, metadata={"doc": "SSD gate"})
 

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dipd.config import Config, GateConfig, PoseGateConfig, RuntimeConfig, SsdGateConfig
 from dipd.errors import ModelError
@@ -19,6 +21,7 @@ from dipd.perception.gate import (
     LEFT_HIP,
     RIGHT_HIP,
     Debouncer,
+    PointingHold,
     PoseGate,
     SsdGate,
     gate_from_config,
@@ -475,3 +478,31 @@ def test_make_gate_picks_the_configured_gate(tmp_path: Path) -> None:
     assert isinstance(gate_from_config(cfg), SsdGate)
     g = gate_from_config(Config())
     assert isinstance(g, PoseGate) and g.arm == "right" and g.min_visibility == 0.5
+
+
+# --------------------------------------------------------------------------------------------
+# The held pointing direction
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.floats(0.0, 2 * math.pi), st.lists(st.floats(-0.05, 0.05), min_size=2, max_size=9))
+def test_held_direction_mean_and_spread_across_the_seam(base: float, offsets) -> None:
+    hold = PointingHold(len(offsets))
+    for d in offsets:
+        hold.add((base + d) % (2 * math.pi))
+    mean = hold.mean
+    assert mean is not None
+    assert abs(math.remainder(mean - base - float(np.mean(offsets)), 2 * math.pi)) < 1e-3
+    assert hold.spread_deg == pytest.approx(math.degrees(float(np.std(offsets))), abs=0.05)
+
+
+def test_held_direction_window_and_reset() -> None:
+    hold = PointingHold(3)
+    assert hold.mean is None and hold.spread_deg == 0.0
+    for a in (0.0, 1.0, 0.0, 0.0, 0.0):  # the swing leaves the window
+        hold.add(a)
+    assert len(hold) == 3 and hold.spread_deg == 0.0
+    hold.add(1.0)
+    assert hold.spread_deg > 20.0
+    hold.reset()
+    assert len(hold) == 0 and hold.mean is None

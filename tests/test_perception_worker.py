@@ -90,3 +90,25 @@ def test_the_approach_goes_on_past_a_small_person_and_sees_the_diver_cancel() ->
     up = np.array(cancel_pose(pointing_pose(TARGET)))
     res = worker.process(frame(1, landmarks=up), State.APPROACH, BOX)
     assert res.percept.cancel is True  # the diver, in view, found by the check
+
+
+def test_no_object_while_the_point_swings_one_once_it_is_held() -> None:
+    worker = PerceptionWorker(Config())
+    swing = [np.array(pointing_pose(t)) for t in ((437.0, 60.0), (437.0, 420.0))]
+    res = None
+    for i in range(6):  # the arm swings 40° up and down each frame
+        res = worker.process(frame(i, swing[i % 2]), State.POSE, None)
+        assert res.percept.target is None
+    assert res is not None and "pointing not held" in res.dip.note
+    for i in range(6, 14):  # then holds on the object: the window forgets the swing
+        res = worker.process(frame(i), State.POSE, None)
+    assert res.percept.target is not None, res.dip.note
+
+
+def test_the_area_follows_the_held_direction_not_one_frames_jitter() -> None:
+    from dipd.perception.dip import held_elbow
+
+    e, w = np.array([100.0, 200.0]), np.array([140.0, 200.0])  # pointing right
+    assert np.allclose(held_elbow(e, w, None), e)
+    up = held_elbow(e, w, np.pi / 2)  # held pointing up: the elbow below the wrist
+    assert np.allclose(up, [140.0, 240.0])

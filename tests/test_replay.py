@@ -51,7 +51,7 @@ def test_replay_image_writes_overlay_and_a_full_record(tmp_path, pipeline, astro
     assert rec["elbow"] == rec["landmarks"][14][:2] and rec["wrist"] == rec["landmarks"][16][:2]
     assert 0 <= rec["angle"] < 2 * np.pi
     assert rec["aoi"]["shape"] == "perpendicular" and len(rec["aoi"]["vertices"]) == 3
-    assert set(rec["timing_ms"]) == {"pose", "aoi", "object", "total"}
+    assert set(rec["timing_ms"]) == {"pose", "aoi", "persons", "object", "total"}
     assert "visibility" in rec["note"]
 
 

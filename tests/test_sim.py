@@ -395,3 +395,14 @@ def test_the_daemon_never_closes_on_the_intruder(blazepose, tmp_path) -> None:
     assert link.board.outputs == (0, 0, 0) and not link.board.armed
     truth = cam.last_truth
     assert truth.intruder_box is not None and truth.area_ratio < 0.1  # far from the buoy
+
+
+def test_sim_selection_measures_each_variant() -> None:
+    from dipd.config import Config
+    from dipd.eval.simselect import VARIANTS, run_sim_selection
+
+    rep = run_sim_selection(Config(), range(1), 6, 1.2)
+    assert set(rep["variants"]) == set(VARIANTS)
+    for c in rep["variants"].values():
+        assert c["frames"] == 6 and c["hit"] + c["declined"] <= 6
+    assert rep["variants"][VARIANTS[0]]["hit"] == 6  # the buoy, every frame

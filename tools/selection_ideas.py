@@ -21,7 +21,10 @@ Ideas and their sources:
   for its area (a radar's constant-false-alarm-rate detector on feature energy);
 * a narrower pointing prior, σ = 0.05 and 0.1 rad (narrower than the paper's Table I, so fitted
   to this set's ±6°: it bounds what the angle alone can do);
-* the landmark model's person segmentation instead of, and with, the skeleton.
+* the landmark model's person segmentation instead of, and with, the skeleton;
+* the object's centre (Schuetz & Fiehler 2024: people point at an object's centre of mass):
+  the cluster's extent centre for the prior and the pick, and × a Gaussian of that centre's
+  distance to the ray (σ in forearms).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ import argparse
 import dataclasses
 import json
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import cv2
@@ -42,6 +45,7 @@ from dipd.config import Config, ObjectsConfig, load_config
 from dipd.eval import realscene as rs
 from dipd.geometry import AreaOfInterest
 from dipd.perception import objects as ob
+from dipd.perception.persons import Person
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -102,9 +106,19 @@ class IdeaFinder(ob.ObjectFinder):
         self._gray: np.ndarray | None = None
 
     def find(self, frame: np.ndarray, aoi: AreaOfInterest, method: str | None = None,
-             landmarks: np.ndarray | None = None) -> ob.Target | None:
+             landmarks: np.ndarray | None = None, persons: Sequence[Person] = ()
+             ) -> ob.Target | None:
         self._landmarks = landmarks
-        return super().find(frame, aoi, method, landmarks)
+        return super().find(frame, aoi, method, landmarks, persons)
+
+    def pointed_candidates(self, kp: ob.Keypoints, aoi: AreaOfInterest) -> list[ob.Candidate]:
+        cands = super().pointed_candidates(kp, aoi)
+        if not self.idea.startswith("centroid"):
+            return cands
+        # The object's centre (the middle of the cluster's extent), not its strongest corner.
+        return [dataclasses.replace(c, centre=np.array([c.extent[0] + c.extent[2] / 2,
+                                                        c.extent[1] + c.extent[3] / 2]))
+                for c in cands]
 
     def pointed_keypoints(self, crop: np.ndarray, region: ob.SearchRegion,
                           aoi: AreaOfInterest) -> ob.Keypoints:
@@ -159,6 +173,12 @@ class IdeaFinder(ob.ObjectFinder):
             return strength * np.exp(-0.5 * (angle / sigma) ** 2)
         score = super().pointed_scores(cands, kp, colour, region, aoi)
         r = self.cfg.cluster_radius * forearm
+        if "to the ray" in self.idea:  # × a Gaussian of the centre's distance to the ray
+            sigma = float(self.idea.split("σ = ")[1].split()[0])
+            u = (aoi.wrist - aoi.elbow) / max(forearm, 1e-9)
+            d = centres - aoi.wrist
+            off = np.abs(u[0] * d[:, 1] - u[1] * d[:, 0]) / forearm
+            return score * np.exp(-0.5 * (off / sigma) ** 2)
         if self.idea == "per-member strength":
             members = (((kp.xy[None, :, :] - centres[:, None, :]) ** 2).sum(-1) <= r * r).sum(1)
             return score / np.sqrt(np.maximum(members, 1))
@@ -187,6 +207,10 @@ IDEAS = (
     "global colour contrast", "spectral residual", "feature excess (CFAR)",
     "prior σ = 0.05 rad (fitted)", "prior σ = 0.1 rad (fitted)",
     "person segmentation, not the skeleton", "person segmentation and the skeleton",
+    "centroid: the cluster's extent centre",
+    "centroid × its distance to the ray, σ = 0.5 forearm",
+    "centroid × its distance to the ray, σ = 1 forearm",
+    "weighted centre × its distance to the ray, σ = 0.5 forearm",
 )
 
 
@@ -201,8 +225,9 @@ def main(argv: list[str] | None = None) -> int:
     ideas = args.only or list(IDEAS)
     def skeleton(name: str) -> Callable[[Config], Config]:
         keep = name != "person segmentation, not the skeleton"
-        return lambda c: dataclasses.replace(
-            c, objects=dataclasses.replace(c.objects, exclude_body=keep))
+        return lambda c: dataclasses.replace(  # the old figure: no person boxes either
+            c, objects=dataclasses.replace(c.objects, exclude_body=keep,
+                                           exclude_persons=c.objects.exclude_persons and keep))
 
     variants: list[rs.Variant] = [("configured", lambda c: c)]
     variants += [(name, skeleton(name)) for name in ideas]

@@ -9,6 +9,7 @@ time is measured with a monotonic clock; a stage that cannot run says why in
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -53,6 +54,17 @@ def aoi_from_config(
     )
 
 
+def held_elbow(elbow: object, wrist: object, direction: float | None) -> np.ndarray:
+    """The elbow turned about the wrist so that the forearm points along ``direction`` (rad;
+    None: as it is), its length kept: the forearm of a held point."""
+    e = np.asarray(elbow, dtype=np.float64)
+    if direction is None:
+        return e
+    w = np.asarray(wrist, dtype=np.float64)
+    u = np.array([math.cos(direction), -math.sin(direction)])  # pointing_angle's convention
+    return w - float(np.hypot(*(w - e))) * u
+
+
 class DipPipeline:
     """Pose, geometry and object finding with the settings of one :class:`Config`."""
 
@@ -72,7 +84,11 @@ class DipPipeline:
     def reset(self) -> None:
         self.pose.reset()
 
-    def step(self, frame_bgr: np.ndarray, t: float | None = None) -> DipResult:
+    def step(self, frame_bgr: np.ndarray, t: float | None = None,
+             direction: float | None = None) -> DipResult:
+        """One frame. ``direction`` (rad, :func:`dipd.geometry.pointing_angle`'s convention):
+        the held pointing direction; the area of interest then extends this frame's wrist along
+        it rather than along this frame's forearm alone (None: this frame's)."""
         clock = time.perf_counter
         res = DipResult()
         t0 = clock()
@@ -90,7 +106,8 @@ class DipPipeline:
         res.arm_visible = res.arm.visibility >= self.cfg.pose.min_arm_visibility
         h, w = frame_bgr.shape[:2]
         try:
-            res.aoi = aoi_from_config(dip, res.arm.elbow, res.arm.wrist, (w, h))
+            res.aoi = aoi_from_config(dip, held_elbow(res.arm.elbow, res.arm.wrist, direction),
+                                      res.arm.wrist, (w, h))
         except ValueError as exc:
             res.note = f"no area of interest: {exc}"
         t2 = clock()

@@ -107,6 +107,44 @@ class Debouncer:
         self._window.extend([True] * self.n)
 
 
+class PointingHold:
+    """The pointing direction over the last ``n`` frames: its mean and its spread.
+
+    A point is read once it has held still (pointing systems buffer the ray and commit when its
+    spread falls under a bound; Nickel & Stiefelhagen 2003 detect the hold phase first): the
+    daemon chooses no object while :attr:`spread_deg` exceeds ``gate.max_spread_deg``.
+    """
+
+    def __init__(self, n: int) -> None:
+        self._angles: deque[float] = deque(maxlen=n)
+
+    def add(self, angle: float) -> None:
+        self._angles.append(float(angle))
+
+    def reset(self) -> None:
+        self._angles.clear()
+
+    def __len__(self) -> int:
+        return len(self._angles)
+
+    @property
+    def mean(self) -> float | None:
+        """The circular mean (rad), or None before the first frame."""
+        if not self._angles:
+            return None
+        a = np.array(self._angles)
+        return float(math.atan2(np.sin(a).mean(), np.cos(a).mean()))
+
+    @property
+    def spread_deg(self) -> float:
+        """Circular standard deviation, degrees (0 for fewer than two frames)."""
+        if len(self._angles) < 2:
+            return 0.0
+        a = np.array(self._angles)
+        r = min(float(np.hypot(np.sin(a).mean(), np.cos(a).mean())), 1.0)
+        return math.degrees(math.sqrt(-2.0 * math.log(max(r, 1e-12))))
+
+
 class PointingGate(abc.ABC):
     """Per-frame pointing detector; implementations may keep state between frames."""
 

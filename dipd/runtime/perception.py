@@ -9,7 +9,10 @@ Each state needs different work, and the cheapest that answers its question:
   whole frame (a person in the path ends the approach) with, when it finds someone, the pose
   (the cancel gesture).
 
-The cancel gesture is looked for on every frame that runs the pose. After a mission the
+The pointing direction is averaged over the gate's frames and those that follow
+(:class:`~dipd.perception.gate.PointingHold`): objects are scored against the mean, and none
+is chosen while it spreads more than ``gate.max_spread_deg``. The cancel gesture is looked for
+on every frame that runs the pose. After a mission the
 debounced gate is held open, so that it reads closed only once the gesture has really ended
 (``Percept.gate_closed``: the mission needs that before it starts another one).
 
@@ -32,7 +35,7 @@ from dipd.config import Config
 from dipd.geometry import choose_arm, pointing_angle
 from dipd.perception.blazepose import Roi
 from dipd.perception.dip import DipPipeline, DipResult
-from dipd.perception.gate import Debouncer, PointingGate, gate_from_config
+from dipd.perception.gate import Debouncer, PointingGate, PointingHold, gate_from_config
 from dipd.perception.gestures import cancel_gesture
 from dipd.perception.persons import Person, from_landmarks, from_rows, person_in_path
 from dipd.perception.pose import BlazePose, Pose
@@ -104,6 +107,7 @@ class PerceptionWorker:
                                           persons=self._scripted)
         self.gate = gate or gate_from_config(cfg)
         self.debounce = Debouncer.from_config(cfg.gate)
+        self.hold = PointingHold(cfg.gate.n)  # the pointing direction over the gate's frames
         self.tracker = make_tracker(cfg.tracker)
         self._tracking = False
         self._last_image: np.ndarray | None = None
@@ -144,21 +148,33 @@ class PerceptionWorker:
         elif state is State.IDLE:
             res = self._idle(frame, image, res)
         else:
-            pipe = self._pipeline(frame)
-            dip = pipe.step(image, frame.t)
-            res.dip = dip
-            res.timings_ms.update((k, v) for k, v in dip.timings_ms.items() if k != "total")
-            angle = None
-            if dip.arm is not None and dip.arm_visible:
-                angle = pointing_angle(dip.arm.elbow, dip.arm.wrist)
-            res.percept = Percept(frame.t, frame.index, arm_visible=dip.arm_visible,
-                                  target=dip.target.box if dip.target is not None and
-                                  dip.arm_visible else None,
-                                  cancel=cancel_gesture(dip.pose, self.cfg.pose.min_arm_visibility),
-                                  pointing_angle=angle)
+            res = self._select(frame, image, res)
         self._last_image = image
         res.timings_ms["perception"] = (time.perf_counter() - t0) * 1e3
         res.image = image
+        return res
+
+    def _select(self, frame: Any, image: np.ndarray, res: WorkResult) -> WorkResult:
+        """POINTING, POSE, TARGET: the DIP step, scored against the held direction; no object
+        while the direction spreads over ``gate.max_spread_deg``."""
+        pipe = self._pipeline(frame)
+        dip = pipe.step(image, frame.t, direction=self.hold.mean)
+        res.dip = dip
+        res.timings_ms.update((k, v) for k, v in dip.timings_ms.items() if k != "total")
+        angle = None
+        if dip.arm is not None and dip.arm_visible:
+            angle = pointing_angle(dip.arm.elbow, dip.arm.wrist)
+            self.hold.add(angle)
+        target = dip.target.box if dip.target is not None and dip.arm_visible else None
+        bound = self.cfg.gate.max_spread_deg
+        if target is not None and self.hold.spread_deg > bound:
+            target = None
+            dip.note = "; ".join(filter(None, [
+                dip.note, f"pointing not held: spread {self.hold.spread_deg:.1f}° over "
+                f"{len(self.hold)} frames > {bound:g}°"]))
+        res.percept = Percept(frame.t, frame.index, arm_visible=dip.arm_visible, target=target,
+                              cancel=cancel_gesture(dip.pose, self.cfg.pose.min_arm_visibility),
+                              pointing_angle=angle)
         return res
 
     def _on_state_change(self, old: State, new: State) -> None:
@@ -167,6 +183,7 @@ class PerceptionWorker:
             # only after it has really ended (n − k + 1 frames without pointing).
             self.debounce.hold_open()
             self.gate.reset()
+            self.hold.reset()
         if new is State.APPROACH:
             self._next_person_check = -math.inf
         if old is State.APPROACH or new is not State.APPROACH:
@@ -187,6 +204,8 @@ class PerceptionWorker:
                              self.cfg.pose.min_arm_visibility)
             res.dip = DipResult(pose=pose, arm=arm,
                                 arm_visible=arm.visibility >= self.cfg.pose.min_arm_visibility)
+            if reading.pointing:  # the gate's frames start the held direction
+                self.hold.add(pointing_angle(arm.elbow, arm.wrist))
         return res
 
     def _approach(self, frame: Any, image: np.ndarray, box: Box | None,
