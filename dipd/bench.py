@@ -78,6 +78,16 @@ def _stats(ms: list[float]) -> dict[str, float]:
     }
 
 
+class _NoPersons:
+    """A person source that finds no one: the DIP step timed without the person search."""
+
+    def find(self, frame_bgr: np.ndarray, aoi: object = None) -> list[Any]:
+        return []
+
+
+_NO_PERSONS = _NoPersons()
+
+
 def run_bench(
     cfg: Config, input_path: Path, *, size: tuple[int, int] = (640, 480), iterations: int = 300,
     rounds: int = 10, warmup: int = 10,
@@ -91,8 +101,13 @@ def run_bench(
     rounds = max(1, min(rounds, iterations))
     frames = load_frames(input_path, size)
     pose = BlazePose(cfg.pose)
-    pipe = DipPipeline(cfg, pose=pose)
-    sift_pipe = DipPipeline(replace(cfg, objects=replace(cfg.objects, method="sift")), pose=pose)
+    # The DIP step proper; the person search that runs beside it while selecting has its own
+    # rows (person_search: whole frame and tiles; person_check: the approach's whole frame).
+    pipe = DipPipeline(cfg, pose=pose, persons=_NO_PERSONS)
+    persons = DipPipeline(cfg, pose=pose).persons
+    assert persons is not None
+    sift_pipe = DipPipeline(replace(cfg, objects=replace(cfg.objects, method="sift")), pose=pose,
+                            persons=_NO_PERSONS)
     lm_model = pose.landmarker.model
     det = pose.detector
     first = pose.detect(frames[0])
@@ -127,9 +142,12 @@ def run_bench(
     def dip_step_full_aoi() -> None:
         frame = next_frame()
         pose.process(frame, counter["i"] / 30.0)
-        pipe.objects.find(frame, aoi_from_config(cfg.dip, *nominal, size))
+        pipe.objects.find(frame, nominal_aoi)
 
+    nominal_aoi = aoi_from_config(cfg.dip, *nominal, size)
     variants: dict[str, Callable[[], None]] = {
+        "person_search": lambda: persons.find(next_frame(), nominal_aoi),
+        "person_check": lambda: persons.find(next_frame()),
         "landmark_only": lambda: lm_model.run(lm_tensor),
         "detector_only": lambda: det.model.run(det_tensor),
         "pose_video": pose_video,
@@ -183,6 +201,9 @@ def run_bench(
         "dip_step_fps": stats["dip_step"]["fps"],
         "dip_step_full_aoi_fps": stats["dip_step_full_aoi"]["fps"],
         "dip_step_sift_fps": stats["dip_step_sift"]["fps"],
+        "person_search_ms": stats["person_search"]["median_ms"],
+        "person_check_ms": stats["person_check"]["median_ms"],
+        "person_check_hz": cfg.mission.person_check_hz,
         "dip_step_over_sift": round(stats["dip_step"]["fps"] / stats["dip_step_sift"]["fps"], 3),
         "dip_step_over_landmark_only": round(stats["dip_step"]["fps"] / lm_fps, 3),
         "pose_video_over_landmark_only": round(stats["pose_video"]["fps"] / lm_fps, 3),
@@ -216,6 +237,10 @@ def format_report(r: dict[str, Any]) -> str:
         f"DIP step (pose + AOI + {r['object_method']}): {r['dip_step_fps']:.1f} fps "
         f"(target ≥ {TARGET_DIP_FPS:.0f}; the paper: 4.7 fps for pose + AOI on an i7-6700)",
         f"DIP step with the whole triangle in frame: {r['dip_step_full_aoi_fps']:.1f} fps",
+        f"while selecting, the person search beside it (whole frame and tiles of the triangle): "
+        f"{r['person_search_ms']:.1f} ms a frame; while approaching, the person check: "
+        f"{r['person_check_ms']:.1f} ms at {r['person_check_hz']:g} Hz = "
+        f"{r['person_check_ms'] * r['person_check_hz'] / 10:.1f} % of a core",
         f"DIP step / the same with the paper's strongest SIFT: {r['dip_step_over_sift']:.2f}; "
         f"/ landmark-only ceiling: {r['dip_step_over_landmark_only']:.2f}",
         "targets met" if r["targets_met"] else "targets NOT met",

@@ -10,9 +10,10 @@ from dipd.cli import main
 SAMPLE = Path(__file__).resolve().parent / "data" / "astronaut.png"
 KEYS = {"landmark_only_fps", "pose_video_fps", "pose_detect_every_frame_fps", "dip_step_fps",
         "dip_step_full_aoi_fps", "pose_video_over_landmark_only", "targets_met", "stages",
-        "dip_step_sift_fps", "dip_step_over_sift", "dip_step_over_landmark_only"}
+        "dip_step_sift_fps", "dip_step_over_sift", "dip_step_over_landmark_only",
+        "person_search_ms", "person_check_ms", "person_check_hz"}
 STAGES = {"landmark_only", "detector_only", "pose_video", "pose_detect_every_frame", "dip_step",
-          "dip_step_sift",
+          "dip_step_sift", "person_search", "person_check",
           "dip_step_full_aoi", "dip_pose", "dip_aoi", "dip_object"}
 
 
@@ -30,6 +31,7 @@ def test_bench_table(capsys) -> None:
     assert main(["bench", str(SAMPLE), "--iterations", "3", "--method", "canny"]) == 0
     out = capsys.readouterr().out
     assert "pose video / landmark-only ceiling" in out and "canny" in out
+    assert "person search" in out and "person check" in out
 
 
 def test_bench_needs_a_person(tmp_path, capsys) -> None:
