@@ -60,7 +60,7 @@ objects:                      # the object inside the triangle
   body_width: 0.45            # pointed: half-width of the excluded limbs, in forearms
   exclude_persons: true       # never pick a person: everyone the detector finds is masked out
   person_margin: 0.25         # margin around a person's face box and torso, in face sizes
-  person_max_tiles: 12        # detector tiles over the area of interest (small people, crowds)
+  person_max_tiles: 4         # detector tiles over the area of interest (small people, crowds)
   person_min_score: 0.3       # detector score from which a detection is kept out
   contrast: false             # pointed: also weight by colour contrast with the surroundings
   contrast_radius: 0.4        # pointed: that square's half-side, in forearms

@@ -218,7 +218,7 @@ class ObjectsConfig:
         "sizes", min=0.0, max=3.0,
     )
     person_max_tiles: int = _f(
-        12, "the person detector also runs on at most this many tiles over the area of "
+        4, "the person detector also runs on at most this many tiles over the area of "
         "interest, where small people (a crowd) need it zoomed in; 0 = the whole frame only",
         min=0, max=64,
     )

@@ -207,7 +207,7 @@ def _from_detections(dets: Sequence[object], dx: float = 0.0, dy: float = 0.0) -
 class PersonDetector:
     """BlazePose's person detector over the whole frame and tiles of the area of interest."""
 
-    def __init__(self, detector: PoseDetector, min_score: float, max_tiles: int = 12) -> None:
+    def __init__(self, detector: PoseDetector, min_score: float, max_tiles: int = 4) -> None:
         # Its own threshold on the same session: a missed bystander costs more than a mask.
         self.detector = PoseDetector(detector.model, min_score)
         self.max_tiles = max_tiles
