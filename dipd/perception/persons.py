@@ -149,15 +149,21 @@ def person_in_path(persons: Sequence[Person], box: tuple[int, int, int, int] | N
     return ""
 
 
+def head_points(landmarks: np.ndarray, visibility_col: int, min_visibility: float = 0.5
+                ) -> np.ndarray | None:
+    """The visible ones of BlazePose's 11 face landmarks (nose, eyes, ears, mouth), (N, 2), or
+    None; ``visibility_col``: 3 in a Pose's landmarks, 2 in a script's (x, y, visibility)."""
+    lm = np.asarray(landmarks, dtype=np.float64)
+    head = lm[:11][lm[:11, visibility_col] >= min_visibility, :2]
+    return head if len(head) else None
+
+
 def others(persons: Sequence[Person], landmarks: np.ndarray | None,
            min_visibility: float = 0.5) -> list[Person]:
     """``persons`` without the one whose face holds the pose's head (the diver who points):
     the skeleton leaves that one out more closely than a box (objects.exclude_body)."""
-    if landmarks is None:
-        return list(persons)
-    lm = np.asarray(landmarks)
-    head = lm[:11][lm[:11, 3] >= min_visibility, :2]  # nose, eyes, ears, mouth
-    if not len(head):
+    head = None if landmarks is None else head_points(landmarks, 3, min_visibility)
+    if head is None:
         return list(persons)
     hx, hy = head.mean(axis=0)
     return [p for p in persons
@@ -183,8 +189,8 @@ def from_landmarks(landmarks: np.ndarray, visibility_col: int = 2) -> Person | N
     """The person a detector would find where a scripted pose is (face box about twice the
     head's landmark spread, as BlazePose's detector draws it); None if the head is unseen."""
     lm = np.asarray(landmarks, dtype=np.float64)
-    head = lm[:11][lm[:11, visibility_col] >= 0.5, :2]
-    if not len(head):
+    head = head_points(lm, visibility_col)
+    if head is None:
         return None
     c = head.mean(axis=0)
     shoulders = np.hypot(*(lm[11, :2] - lm[12, :2]))
