@@ -69,7 +69,7 @@ class Transition:
     reason: str
     t: float
     frame: int | None = None
-    mission_ended: bool = False  # an approach ended (arrived, lost, capped or stopped)
+    mission_ended: bool = False  # a mission ended: an approach (arrived, lost, …) or cancelled
     outcome: str = ""  # "arrived", "lost", "timeout", "stopped", "person", "cancelled", …
 
 

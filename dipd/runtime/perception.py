@@ -10,10 +10,10 @@ Each state needs different work, and the cheapest that answers its question:
   (the cancel gesture).
 
 The pointing direction is averaged over the gate's frames and those that follow
-(:class:`~dipd.perception.gate.PointingHold`): objects are scored against the mean, and none
-is chosen while it spreads more than ``gate.max_spread_deg``. The cancel gesture is looked for
-on every frame that runs the pose. After a mission the
-debounced gate is held open, so that it reads closed only once the gesture has really ended
+(:class:`~dipd.perception.gate.PointingHold`): the area of interest extends along the mean, and
+no object is chosen while the direction spreads more than ``gate.max_spread_deg``. The cancel
+gesture is looked for on every frame that runs the pose. After a mission the debounced gate is
+held open, so that it reads closed only once the gesture has really ended
 (``Percept.gate_closed``: the mission needs that before it starts another one).
 
 Synchronous and free of threads, so it is tested frame by frame; the daemon runs it in its
@@ -155,8 +155,8 @@ class PerceptionWorker:
         return res
 
     def _select(self, frame: Any, image: np.ndarray, res: WorkResult) -> WorkResult:
-        """POINTING, POSE, TARGET: the DIP step, scored against the held direction; no object
-        while the direction spreads over ``gate.max_spread_deg``."""
+        """POINTING, POSE, TARGET: the DIP step along the held direction; no object while the
+        direction spreads over ``gate.max_spread_deg``."""
         pipe = self._pipeline(frame)
         dip = pipe.step(image, frame.t, direction=self.hold.mean)
         res.dip = dip
