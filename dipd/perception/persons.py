@@ -35,8 +35,9 @@ TORSO_MIN, TORSO_MAX = 1.0, 6.0
 # side (the detector sees each at 224²: small people become large enough), half overlapping,
 # at most objects.person_max_tiles of them (larger tiles when the area needs more).
 TILE_SHARE = 0.2
-# Faces closer than this many face sides belong to one crowd, whose hull is masked whole.
-CROWD_GAP = 4.0
+# Faces closer than this many face sides belong to one crowd, whose hull is masked whole
+# (measured on the real-scene set: 4 leaves gaps between rows of a crowd; 6, 8 and 10 are equal).
+CROWD_GAP = 6.0
 
 
 @dataclass(frozen=True)
