@@ -119,11 +119,11 @@ def test_tiles_cover_the_area_of_interest_and_respect_the_cap() -> None:
     assert tiles(aoi, 640, 480, 0) == []
 
 
-# Known misses, kept visible (strict: a fix makes them fail until they are moved back): the
-# tennis crowd, of which BlazePose's detector finds 3–6 of some 15 faces in the area, and the
-# seated spectator's legs on the mirrored skater photo (docs/eval.md, section 7).
-_KNOWN_MISS = {"tennis_in_crowd.jpg:left": "the crowd's undetected faces",
-               "ski.jpg:right": "the mirrored seated spectator's legs"}
+# Known misses, kept visible (strict: a fix makes them fail until they are moved back):
+# spectators cut off at the frame's edge, whom BlazePose's detector does not find (the tennis
+# crowd, the seated spectator's legs on the mirrored skater photo; docs/eval.md, section 7).
+_KNOWN_MISS = {"tennis_in_crowd.jpg:left": "the crowd's spectators cut off at the frame's edge",
+               "ski.jpg:right": "the mirrored seated spectator's legs at the frame's edge"}
 
 
 def _arm_case(a: rs.RealArm) -> object:
