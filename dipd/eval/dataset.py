@@ -38,6 +38,7 @@ from dipd.eval.metrics import (
 from dipd.geometry import ARM_LANDMARKS, pointing_angle
 from dipd.perception.blazepose import Roi
 from dipd.perception.dip import DipPipeline, DipResult
+from dipd.perception.persons import PersonDetector
 from dipd.perception.pose import NUM_BODY_LANDMARKS, BlazePose, Pose
 from dipd.sources.files import read_image
 
@@ -83,7 +84,9 @@ class _Variants:
     base: Config
 
     @classmethod
-    def build(cls, cfg: Config) -> _Variants:
+    def build(cls, cfg: Config, persons: PersonDetector | None = None) -> _Variants:
+        """``persons``: the detector that keeps people out of the search (None: the diver's
+        skeleton only, as under ``--oracle-pose``, which has no model)."""
         held = _HeldPose()
         pipes = {}
         for shape in SHAPES:
@@ -92,7 +95,8 @@ class _Variants:
                     cfg, dip=dataclasses.replace(cfg.dip, shape=shape),
                     objects=dataclasses.replace(cfg.objects, method=method),
                 )
-                pipes[(shape, method)] = DipPipeline(v, pose=held)  # type: ignore[arg-type]
+                pipes[(shape, method)] = DipPipeline(v, pose=held,  # type: ignore[arg-type]
+                                                     persons=persons)
         return cls(held, pipes, cfg)
 
     def run(self, frame: np.ndarray, pose: Pose | None, arm: str) -> dict[tuple[str, str],
@@ -221,8 +225,9 @@ def run_eval(dataset: Path, cfg: Config, *, oracle: bool = False,
     pose, geometry and objects rather than the arm choice; "right", "left" or "auto" force one.
     """
     ds = load_dataset(dataset)
-    variants = _Variants.build(cfg)
     model = None if oracle else BlazePose(cfg.pose, static=True)
+    variants = _Variants.build(cfg, None if model is None else PersonDetector(
+        model.detector, cfg.objects.person_min_score, cfg.objects.person_max_tiles))
     overlay_dir = None
     if out_dir is not None:
         overlay_dir = out_dir / "overlay"
