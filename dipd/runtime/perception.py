@@ -4,8 +4,17 @@ Each state needs different work, and the cheapest that answers its question:
 
 * IDLE: the pointing gate (pose gate: pose; SSD gate: the detector only);
 * POINTING: pose, to see the pointing arm's elbow and wrist;
-* POSE / TARGET: the whole DIP step (pose → area of interest → object);
-* APPROACH: the tracker only (tracker.type; the diver is no longer needed).
+* POSE / TARGET: the whole DIP step (pose → area of interest → persons → object);
+* APPROACH: the tracker, and at ``mission.person_check_hz`` the person detector over the
+  whole frame (a person in the path ends the approach) with, when it finds someone, the pose
+  (the cancel gesture).
+
+The pointing direction is averaged over the gate's frames and those that follow
+(:class:`~dipd.perception.gate.PointingHold`): the area of interest extends along the mean, and
+no object is chosen while the direction spreads more than ``gate.max_spread_deg``. The cancel
+gesture is looked for on every frame that runs the pose. After a mission the debounced gate is
+held open, so that it reads closed only once the gesture has really ended
+(``Percept.gate_closed``: the mission needs that before it starts another one).
 
 Synchronous and free of threads, so it is tested frame by frame; the daemon runs it in its
 worker thread.  Frames from the simulator carry scripted landmarks instead of a real diver,
@@ -15,6 +24,7 @@ and then the pose model is not run (logged once).
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,10 +32,12 @@ from typing import Any
 import numpy as np
 
 from dipd.config import Config
-from dipd.geometry import choose_arm
+from dipd.geometry import choose_arm, pointing_angle
 from dipd.perception.blazepose import Roi
 from dipd.perception.dip import DipPipeline, DipResult
-from dipd.perception.gate import Debouncer, PointingGate, gate_from_config
+from dipd.perception.gate import Debouncer, PointingGate, PointingHold, gate_from_config
+from dipd.perception.gestures import cancel_gesture
+from dipd.perception.persons import Person, from_landmarks, from_rows, person_in_path
 from dipd.perception.pose import BlazePose, Pose
 from dipd.perception.tracker import make_tracker
 from dipd.runtime.mission import Box, Percept, State
@@ -58,6 +70,14 @@ class _ScriptedPoseSource:
         h, w = frame_bgr.shape[:2]
         return scripted_pose(self.frame.landmarks, w, h)
 
+    def find(self, frame_bgr: np.ndarray, aoi: object = None) -> list[Person]:
+        """The scripted people (the frames carry them as they carry landmarks), and the scripted
+        diver, whom the detector would find too."""
+        found = from_rows(getattr(self.frame, "persons", None))
+        lms = getattr(self.frame, "landmarks", None)
+        diver = None if lms is None else from_landmarks(lms)
+        return found if diver is None else [*found, diver]
+
 
 @dataclass
 class WorkResult:
@@ -68,6 +88,7 @@ class WorkResult:
     dip: DipResult | None = None
     gate_reason: str = ""
     track_reason: str = ""
+    person_reason: str = ""  # APPROACH: why a person in the path ends it ("" = none)
     frame_size: tuple[int, int] = (0, 0)
     timings_ms: dict[str, float] = field(default_factory=dict)
     image: np.ndarray | None = None  # the frame itself (not a copy), for frame sinks
@@ -82,21 +103,25 @@ class PerceptionWorker:
         self._model_pose = pose
         self._scripted = _ScriptedPoseSource()
         self._pipe_model: DipPipeline | None = None
-        self._pipe_scripted = DipPipeline(cfg, pose=self._scripted)  # type: ignore[arg-type]
+        self._pipe_scripted = DipPipeline(cfg, pose=self._scripted,  # type: ignore[arg-type]
+                                          persons=self._scripted)
         self.gate = gate or gate_from_config(cfg)
         self.debounce = Debouncer.from_config(cfg.gate)
+        self.hold = PointingHold(cfg.gate.n)  # the pointing direction over the gate's frames
         self.tracker = make_tracker(cfg.tracker)
         self._tracking = False
         self._last_image: np.ndarray | None = None
         self._warned_scripted = False
         self._last_state = State.IDLE
+        self._next_person_check = -math.inf  # APPROACH: frame time of the next person check
 
     def load_models(self) -> None:
         """Load (and hash-check) the pose models now rather than on the first real frame."""
         self._pipeline(None)
 
     def _pipeline(self, frame: Any) -> DipPipeline:
-        if getattr(frame, "landmarks", None) is not None:
+        if getattr(frame, "landmarks", None) is not None or \
+                getattr(frame, "persons", None) is not None:
             if not self._warned_scripted:
                 log.warning("simulated camera: the diver's landmarks are scripted; the pose "
                             "model is not run on the drawn diver (replay exercises it)")
@@ -123,22 +148,44 @@ class PerceptionWorker:
         elif state is State.IDLE:
             res = self._idle(frame, image, res)
         else:
-            pipe = self._pipeline(frame)
-            dip = pipe.step(image, frame.t)
-            res.dip = dip
-            res.timings_ms.update((k, v) for k, v in dip.timings_ms.items() if k != "total")
-            res.percept = Percept(frame.t, frame.index, arm_visible=dip.arm_visible,
-                                  target=dip.target.box if dip.target is not None and
-                                  dip.arm_visible else None)
+            res = self._select(frame, image, res)
         self._last_image = image
         res.timings_ms["perception"] = (time.perf_counter() - t0) * 1e3
         res.image = image
         return res
 
+    def _select(self, frame: Any, image: np.ndarray, res: WorkResult) -> WorkResult:
+        """POINTING, POSE, TARGET: the DIP step along the held direction; no object while the
+        direction spreads over ``gate.max_spread_deg``."""
+        pipe = self._pipeline(frame)
+        dip = pipe.step(image, frame.t, direction=self.hold.mean)
+        res.dip = dip
+        res.timings_ms.update((k, v) for k, v in dip.timings_ms.items() if k != "total")
+        angle = None
+        if dip.arm is not None and dip.arm_visible:
+            angle = pointing_angle(dip.arm.elbow, dip.arm.wrist)
+            self.hold.add(angle)
+        target = dip.target.box if dip.target is not None and dip.arm_visible else None
+        bound = self.cfg.gate.max_spread_deg
+        if target is not None and self.hold.spread_deg > bound:
+            target = None
+            dip.note = "; ".join(filter(None, [
+                dip.note, f"pointing not held: spread {self.hold.spread_deg:.1f}° over "
+                f"{len(self.hold)} frames > {bound:g}°"]))
+        res.percept = Percept(frame.t, frame.index, arm_visible=dip.arm_visible, target=target,
+                              cancel=cancel_gesture(dip.pose, self.cfg.pose.min_arm_visibility),
+                              pointing_angle=angle)
+        return res
+
     def _on_state_change(self, old: State, new: State) -> None:
         if new is State.IDLE:
-            self.debounce.reset()
+            # The gesture that started the mission may still be held: the gate reads closed
+            # only after it has really ended (n − k + 1 frames without pointing).
+            self.debounce.hold_open()
             self.gate.reset()
+            self.hold.reset()
+        if new is State.APPROACH:
+            self._next_person_check = -math.inf
         if old is State.APPROACH or new is not State.APPROACH:
             self._tracking = False
             self.tracker.stop()
@@ -151,12 +198,14 @@ class PerceptionWorker:
         reading = self.gate.observe(image, pose, frame.t)
         is_open = self.debounce.update(reading.pointing)
         res.gate_reason = reading.reason
-        res.percept = Percept(frame.t, frame.index, gate_open=is_open)
+        res.percept = Percept(frame.t, frame.index, gate_open=is_open, gate_closed=not is_open)
         if pose is not None:
             arm = choose_arm(pose.xy, pose.visibility, self.cfg.dip.arm,
                              self.cfg.pose.min_arm_visibility)
             res.dip = DipResult(pose=pose, arm=arm,
                                 arm_visible=arm.visibility >= self.cfg.pose.min_arm_visibility)
+            if reading.pointing:  # the gate's frames start the held direction
+                self.hold.add(pointing_angle(arm.elbow, arm.wrist))
         return res
 
     def _approach(self, frame: Any, image: np.ndarray, box: Box | None,
@@ -173,6 +222,29 @@ class PerceptionWorker:
             self._tracking = True
         tr = self.tracker.update(image)
         res.track_reason = tr.reason
-        res.percept = Percept(frame.t, frame.index, track_ok=tr.ok,
-                              track_box=tuple(int(v) for v in tr.box) if tr.ok else None)
+        track_box = tuple(int(v) for v in tr.box) if tr.ok else None
+        cancel = None
+        if frame.t >= self._next_person_check:
+            cancel = self._person_check(frame, image, track_box or box, res)
+        res.percept = Percept(frame.t, frame.index, track_ok=tr.ok, track_box=track_box,
+                              person=res.person_reason, cancel=cancel)
         return res
+
+    def _person_check(self, frame: Any, image: np.ndarray, box: Box | None,
+                      res: WorkResult) -> bool:
+        """The person detector over the whole frame: is anyone in the path? And the pose of
+        whoever it finds: the cancel gesture. Returns whether the gesture was seen."""
+        t0 = time.perf_counter()
+        mission = self.cfg.mission
+        self._next_person_check = frame.t + 1.0 / mission.person_check_hz
+        pipe = self._pipeline(frame)
+        persons = pipe.persons.find(image) if pipe.persons is not None else []
+        h, w = image.shape[:2]
+        res.person_reason = person_in_path(persons, box, (w, h), mission.person_max_share,
+                                           self.cfg.objects.person_margin)
+        cancel = False
+        if persons:
+            pose = pipe.pose.process(image, frame.t)
+            cancel = cancel_gesture(pose, self.cfg.pose.min_arm_visibility)
+        res.timings_ms["person_check"] = (time.perf_counter() - t0) * 1e3
+        return cancel
