@@ -162,6 +162,7 @@ class DebugView:
         server.view = self
         server.slots = threading.BoundedSemaphore(self.max_clients)
         server.deadlines = {}
+        server.cut = set()
         server.deadline_lock = threading.Lock()
         self.port = server.server_address[1]
         self._stop.clear()
@@ -277,6 +278,7 @@ class _Server(ThreadingHTTPServer):
     view: DebugView
     slots: threading.BoundedSemaphore
     deadlines: dict[socket.socket, tuple[float, Any]]
+    cut: set[socket.socket]  # connections whose deadline passed: never answered
     deadline_lock: threading.Lock
 
     def process_request(self, request: Any, client_address: Any) -> None:
@@ -314,6 +316,12 @@ class _Server(ThreadingHTTPServer):
     def disarm(self, sock: socket.socket) -> None:
         with self.deadline_lock:
             self.deadlines.pop(sock, None)
+            self.cut.discard(sock)
+
+    def cut_off(self, sock: socket.socket) -> bool:
+        """Whether ``sock``'s deadline passed: what was read of its request is a fragment."""
+        with self.deadline_lock:
+            return sock in self.cut
 
     def service_actions(self) -> None:
         """Every poll of the serving loop: cut off requests past their deadline."""
@@ -322,6 +330,7 @@ class _Server(ThreadingHTTPServer):
             late = [(s, a) for s, (d, a) in self.deadlines.items() if d <= now]
             for s, _ in late:
                 del self.deadlines[s]
+                self.cut.add(s)
         for sock, address in late:
             self.view.refused += 1
             _client_log(logging.WARNING, address, "request not complete within %g s: dropped",
@@ -388,6 +397,17 @@ class _Handler(BaseHTTPRequestHandler):
             super().handle_one_request()
         finally:
             self.server.disarm(self.connection)
+
+    def parse_request(self) -> bool:
+        # Cut off at the deadline, the reader sees an end of file: a fragment such as "GET /"
+        # would parse as an HTTP/0.9 request and be answered (and counted) a second time.
+        cut = self.server.cut_off(self.connection)
+        ok = not cut and super().parse_request()
+        if ok and self.server.cut_off(self.connection):  # cut while its headers were read
+            cut, ok = True, False
+        if cut:
+            self.close_connection = True
+        return ok
 
     def do_GET(self) -> None:
         view = self.server.view

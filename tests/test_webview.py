@@ -291,15 +291,47 @@ def test_connections_are_capped_without_a_thread_each(caplog) -> None:
             pytest.fail("slots not released after the clients left")
 
 
+def _wait_idle(view: DebugView, timeout: float = 10.0) -> None:
+    """Until every connection's handler has finished: all ``max_clients`` slots are free."""
+    slots = view._server.slots
+    deadline = time.monotonic() + timeout
+    while True:
+        taken = [slots.acquire(blocking=False) for _ in range(view.max_clients)]
+        for got in taken:
+            if got:
+                slots.release()
+        if all(taken):
+            return
+        assert time.monotonic() < deadline, "a connection's handler is still running"
+        time.sleep(0.02)
+
+
+def _closed_by_server(s: socket.socket, timeout: float) -> bytes | None:
+    """What the server sent before it closed ``s`` (None: still open after ``timeout``)."""
+    s.settimeout(timeout)
+    got = b""
+    try:
+        while chunk := s.recv(4096):
+            got += chunk
+    except TimeoutError:
+        return None
+    except OSError:
+        pass
+    return got
+
+
 def test_a_client_trickling_its_request_is_cut_off_at_the_deadline(caplog) -> None:
+    # Wherever the cut falls in the request (it moves with the machine's load), it is refused
+    # once: the fragment read before it is never answered as a request of its own.
     with DebugView("127.0.0.1", 0, request_timeout_s=0.6) as v, \
             socket.create_connection((v.address, v.port), timeout=5) as s:
         t0 = time.monotonic()
         closed = False
+        request = b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: " + b"a" * 100
         with caplog.at_level(logging.WARNING, "dipd.webview"):
-            for byte in b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: " + b"a" * 100:
+            for byte in request:  # one byte every 0.1 s: never idle for long
                 try:
-                    s.sendall(bytes([byte]))  # one byte every 0.1 s: never idle for long
+                    s.sendall(bytes([byte]))
                     time.sleep(0.1)
                 except OSError:
                     closed = True
@@ -314,10 +346,29 @@ def test_a_client_trickling_its_request_is_cut_off_at_the_deadline(caplog) -> No
                 s.setblocking(True)
                 if closed:
                     break
-        took = time.monotonic() - t0
-        assert closed and took < 3.0, took
+            took = time.monotonic() - t0
+            _wait_idle(v)
+        # The whole trickle takes 13 s; the deadline (0.6 s) cuts it well before, even loaded.
+        assert closed and took < 6.0, took
         assert v.refused == 1
         assert any("not complete within 0.6 s" in r.getMessage() for r in caplog.records)
+
+
+@pytest.mark.parametrize("fragment", [b"GET /", b"GET / ", b"GET / HTTP/1.1\r\nHost: 127.0.0.1",
+                                      b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n"])
+def test_a_request_cut_off_at_the_deadline_is_never_answered(fragment: bytes, caplog) -> None:
+    """The cut leaves the handler an end of file after ``fragment``: "GET /" parses as an
+    HTTP/0.9 request, and was answered (403, no Host) and counted a second time."""
+    with DebugView("127.0.0.1", 0, request_timeout_s=0.3) as v, \
+            socket.create_connection((v.address, v.port), timeout=5) as s, \
+            caplog.at_level(logging.DEBUG, "dipd.webview"):
+        s.sendall(fragment)
+        assert _closed_by_server(s, 10.0) == b""
+        _wait_idle(v)
+    assert v.refused == 1
+    lines = [r.getMessage() for r in caplog.records if r.name == "dipd.webview"]
+    assert sum("not complete within 0.3 s" in line for line in lines) == 1, lines
+    assert not [line for line in lines if '"GET' in line or "403" in line], lines
 
 
 def test_the_token_is_asked_once_then_a_cookie_carries_it(caplog) -> None:
