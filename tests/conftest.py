@@ -1,9 +1,29 @@
-"""Shared fixtures: the bundled models are loaded once per test session (they take ~1 s)."""
+"""Shared fixtures: the bundled models loaded once per session, one recorded simulated mission
+for every test that reads a whole run, and each test session's own lock folder.
+
+Also the suite's markers (pyproject's ``[tool.pytest.ini_options]``): ``slow`` for tests that
+cost seconds each (left out of ``make check``, kept in ``make test``), and an ``xdist_group``
+for tests that measure time or share one expensive fixture, so that ``pytest -n 2 --dist
+loadgroup`` runs each group on one worker.  The lists are here, not in the files, because the
+files belong to other work in flight; each entry says why.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
+import io
 import json
+import logging
+import os
+import sys
+import threading
+import time
+import urllib.request
+from collections.abc import Iterator
 from pathlib import Path
+from types import ModuleType, SimpleNamespace
+from typing import Any
 
 import cv2
 import numpy as np
@@ -12,8 +32,80 @@ import pytest
 from dipd.config import Config
 from dipd.perception.pose import BlazePose
 
+ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
+MODELS = ROOT / "models"
+SIM = ROOT / "config" / "sim.yaml"
 
+# --------------------------------------------------------------------------- markers
+
+# Tests of several seconds each (measured with --durations on 2 cores): `make check` skips
+# them, `make test` runs them.  A module name marks the whole module.
+SLOW_MODULES = {
+    "test_install.py": "make install builds a venv and pip-installs dipd (a minute or more)",
+}
+SLOW_TESTS = {
+}
+
+# Tests whose verdict is a duration or a rate: on one xdist worker, one at a time, so that
+# they never share the 2 cores with each other.
+TIMING_TESTS = {
+}
+
+# Fixtures whose one expensive run is shared by several modules: their tests go to one worker
+# (a session fixture is per worker).
+SHARED_RUN_FIXTURES = {"sim_mission": "one simulated mission, 20-40 s of real time"}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        name = Path(str(item.fspath)).name
+        test = item.nodeid.split("::", 1)[-1]
+        base = test.split("[", 1)[0]
+        if name in SLOW_MODULES or f"{name}::{base}" in SLOW_TESTS:
+            item.add_marker(pytest.mark.slow)
+        shared = [f for f in SHARED_RUN_FIXTURES if f in getattr(item, "fixturenames", ())]
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(shared[0]))
+        elif f"{name}::{base}" in TIMING_TESTS:
+            item.add_marker(pytest.mark.xdist_group("timing"))
+
+
+# --------------------------------------------------------------------------- isolation
+
+@pytest.fixture(autouse=True, scope="session")
+def _own_lock_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """Device locks (dipd/runtime/instance_lock.py) in this session's own folder: two xdist
+    workers, or two checkouts testing at once, never see each other's dipd as the holder."""
+    if os.environ.get("DIPD_LOCK_DIR"):
+        yield
+        return
+    os.environ["DIPD_LOCK_DIR"] = str(tmp_path_factory.mktemp("locks"))
+    try:
+        yield
+    finally:
+        os.environ.pop("DIPD_LOCK_DIR", None)
+
+
+@contextlib.contextmanager
+def kept_logging() -> Iterator[None]:
+    """`dipd run` installs its own log handler (on the test's captured stderr): undo it."""
+    root = logging.getLogger()
+    handlers, level = root.handlers[:], root.level
+    try:
+        yield
+    finally:
+        root.handlers[:] = handlers
+        root.setLevel(level)
+
+
+@pytest.fixture(autouse=True)
+def _restore_logging() -> Iterator[None]:
+    with kept_logging():
+        yield
+
+
+# --------------------------------------------------------------------------- data and models
 
 @pytest.fixture(scope="session")
 def astronaut() -> np.ndarray:
@@ -32,13 +124,136 @@ def blazepose() -> BlazePose:
     return BlazePose(Config().pose)
 
 
-@pytest.fixture(autouse=True)
-def _restore_logging():
-    """`dipd run` installs its own log handler (on the test's captured stderr): undo it."""
-    import logging
+_SESSIONS: dict[tuple[Path, Any, Path | None], Any] = {}
 
-    root = logging.getLogger()
-    handlers, level = root.handlers[:], root.level
-    yield
-    root.handlers[:] = handlers
-    root.setLevel(level)
+
+@contextlib.contextmanager
+def shared_models() -> Iterator[None]:
+    """Every BlazePose, doctor check or ``dipd run`` built inside reuses the onnxruntime
+    sessions of the bundled models, loaded once per test session.
+
+    Only files of the repository's ``models/`` are shared (a test's own copy, corrupt or
+    renamed, loads for real); the key holds the runtime settings, so another provider or thread
+    count is another session.  The sessions are the real ones; only their loading is shared.
+    """
+    from dipd.perception import models, pose
+
+    real = models.OnnxModel
+
+    def cached(path: Path, runtime: Any, notice: Path | None = None) -> Any:
+        where = Path(path).resolve()
+        if where.parent != MODELS:
+            return real(path, runtime, notice)
+        key = (where, runtime, Path(notice).resolve() if notice else None)
+        if key not in _SESSIONS:
+            _SESSIONS[key] = real(path, runtime, notice)
+        return _SESSIONS[key]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(models, "OnnxModel", cached)
+        mp.setattr(pose, "OnnxModel", cached)
+        yield
+
+
+@pytest.fixture
+def cached_models() -> Iterator[None]:
+    """:func:`shared_models` for one test (``pytestmark = pytest.mark.usefixtures(...)``)."""
+    with shared_models():
+        yield
+
+
+# --------------------------------------------------------------------------- tools/
+
+def load_tool(name: str) -> ModuleType:
+    """``tools/<name>.py`` as a module (tools/ is not a package)."""
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, ROOT / "tools" / f"{name}.py")
+    assert spec and spec.loader
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # dataclasses looks the module up by name
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="session")
+def foxglove_watch() -> ModuleType:
+    """tools/foxglove_watch.py: a Foxglove WebSocket viewer without Foxglove."""
+    return load_tool("foxglove_watch")
+
+
+# --------------------------------------------------------------------------- one whole mission
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _poll_debug_view(port: int, stop: threading.Event, seen: list[dict],
+                     jpeg_heads: list[bytes]) -> None:
+    """The operator's browser: /state.json every 0.2 s, and the head of the MJPEG stream."""
+    url = f"http://127.0.0.1:{port}"
+    while not stop.is_set():
+        try:
+            with urllib.request.urlopen(url + "/state.json", timeout=2) as r:
+                seen.append(json.loads(r.read()))
+            if not jpeg_heads:
+                with urllib.request.urlopen(url + "/stream.mjpg", timeout=5) as r:
+                    jpeg_heads.append(r.read(400))
+        except OSError:
+            pass  # not up yet, or already gone
+        time.sleep(0.2)
+
+
+def _watch_foxglove(watcher: ModuleType, port: int, stop: threading.Event,
+                    seen: dict[str, Any]) -> None:
+    """A Foxglove viewer subscribed to every channel from the start to the end of the run."""
+    while not stop.is_set():
+        try:
+            seen["w"] = watcher.watch(f"ws://127.0.0.1:{port}", 180, keep=40,
+                                      until=lambda _w: stop.is_set())
+            return
+        except OSError:
+            time.sleep(0.1)  # not listening yet
+
+
+@pytest.fixture(scope="session")
+def sim_mission(tmp_path_factory: pytest.TempPathFactory,
+                foxglove_watch: ModuleType) -> SimpleNamespace:
+    """One ``dipd run --once`` of config/sim.yaml, recorded to MCAP, with both live views on
+    and watched the whole way.  The Foxglove and operator-tools tests each read this one run
+    (a whole mission is 20-40 s of real time): ``recording`` (the .mcap), ``out`` (what the
+    run printed), ``debug_port``, ``states`` and ``jpeg_heads`` (what the debug page polled),
+    ``live`` (what the Foxglove viewer received, or None), ``code`` (the exit code)."""
+    from dipd.cli import main
+
+    out = tmp_path_factory.mktemp("sim_mission")
+    debug_port, fox_port = free_port(), free_port()
+    stop = threading.Event()
+    states: list[dict] = []
+    jpeg_heads: list[bytes] = []
+    fox: dict[str, Any] = {}
+    watchers = [threading.Thread(target=_poll_debug_view, daemon=True,
+                                 args=(debug_port, stop, states, jpeg_heads)),
+                threading.Thread(target=_watch_foxglove, daemon=True,
+                                 args=(foxglove_watch, fox_port, stop, fox))]
+    for t in watchers:
+        t.start()
+    printed = io.StringIO()
+    try:
+        with shared_models(), kept_logging(), contextlib.redirect_stdout(printed):
+            code = main(["run", "--config", str(SIM), "--once", "--duration", "120",
+                         "--record", str(out / "rec"), "--telemetry", str(out / "telemetry"),
+                         "--debug-view", str(debug_port), "--foxglove", str(fox_port)])
+    finally:
+        stop.set()
+        for t in watchers:
+            t.join(10)
+    recordings = sorted((out / "rec").glob("dipd-*.mcap"))
+    return SimpleNamespace(code=code, out=printed.getvalue(), debug_port=debug_port,
+                           recording=recordings[0] if len(recordings) == 1 else None,
+                           recordings=recordings, states=states, jpeg_heads=jpeg_heads,
+                           live=fox.get("w"), tmp=out)

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import base64
 import dataclasses
-import importlib.util
 import json
 import logging
 import socket
@@ -22,7 +21,6 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from dipd.cli import main
 from dipd.config import Config
 from dipd.foxglove_live import FoxgloveError, FoxgloveLive
 from dipd.recording import COMPRESSED_IMAGE_SCHEMA, IMAGE_ANNOTATIONS_SCHEMA
@@ -32,21 +30,8 @@ jsonschema = pytest.importorskip("jsonschema")
 pytest.importorskip("foxglove", reason="the foxglove extra (foxglove-sdk) is not installed")
 
 ROOT = Path(__file__).resolve().parents[1]
-SIM = ROOT / "config" / "sim.yaml"
 SCHEMAS = ROOT / "tests" / "data" / "foxglove_schemas"
 FOXGLOVE_CHANNELS = {"/dipd/camera", "/dipd/camera/annotations"}
-
-
-def _tool(name: str) -> Any:
-    spec = importlib.util.spec_from_file_location(name, ROOT / "tools" / f"{name}.py")
-    assert spec and spec.loader
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod  # dataclasses looks the module up by name
-    spec.loader.exec_module(mod)
-    return mod
-
-
-watcher = _tool("foxglove_watch")
 
 
 def official(schema_name: str) -> dict[str, Any]:
@@ -73,40 +58,13 @@ def check_message(schema_name: str, msg: dict[str, Any]) -> None:
         assert all(0 <= p["type"] <= 4 for p in msg["points"])
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture(scope="module")
-def mission(tmp_path_factory) -> SimpleNamespace:
-    """One simulated mission, recorded and served live, with a Foxglove viewer attached."""
-    out = tmp_path_factory.mktemp("fox")
-    port = _free_port()
-    seen: dict[str, Any] = {}
-    stop = threading.Event()
-
-    def view() -> None:
-        while not stop.is_set():
-            try:
-                seen["w"] = watcher.watch(f"ws://127.0.0.1:{port}", 120, keep=40,
-                                          until=lambda _w: stop.is_set())
-                return
-            except OSError:
-                time.sleep(0.1)  # not listening yet
-
-    t = threading.Thread(target=view, daemon=True)
-    t.start()
-    try:
-        code = main(["run", "--config", str(SIM), "--once", "--duration", "60",
-                     "--record", str(out / "rec"), "--foxglove", str(port)])
-    finally:
-        stop.set()
-        t.join(10)
-    assert code == 0
-    (path,) = (out / "rec").glob("dipd-*.mcap")
-    return SimpleNamespace(recording=path, live=seen.get("w"))
+@pytest.fixture
+def mission(sim_mission) -> SimpleNamespace:
+    """The session's simulated mission (tests/conftest.py), recorded and served live, with a
+    Foxglove viewer attached from the start."""
+    assert sim_mission.code == 0, sim_mission.out
+    assert sim_mission.recording is not None, sim_mission.recordings
+    return sim_mission
 
 
 def test_every_recorded_foxglove_channel_validates_against_foxglove_schemas(mission) -> None:
@@ -188,7 +146,7 @@ def test_with_nobody_watching_the_feeders_only_read_a_flag() -> None:
         assert live.sent == 0 and live.dropped == 0
 
 
-def test_a_viewer_gets_records_and_newest_frames_at_frame_rate() -> None:
+def test_a_viewer_gets_records_and_newest_frames_at_frame_rate(foxglove_watch) -> None:
     with FoxgloveLive("127.0.0.1", 0, frame_rate=5) as live:
         stop = threading.Event()
 
@@ -203,7 +161,7 @@ def test_a_viewer_gets_records_and_newest_frames_at_frame_rate() -> None:
         feeder = threading.Thread(target=feed, daemon=True)
         feeder.start()
         try:
-            w = watcher.watch(f"ws://127.0.0.1:{live.port}", 10, until=lambda w:
+            w = foxglove_watch.watch(f"ws://127.0.0.1:{live.port}", 10, until=lambda w:
                               w.counts["/dipd/camera"] >= 6 and w.counts["/dipd/setpoint"] >= 20)
         finally:
             stop.set()
@@ -306,15 +264,15 @@ def test_a_foreign_page_cannot_open_the_live_websocket(caplog) -> None:
         assert "5 connections refused" in live.describe()
 
 
-def test_a_forged_origin_gets_no_channel_and_a_listed_one_does() -> None:
+def test_a_forged_origin_gets_no_channel_and_a_listed_one_does(foxglove_watch) -> None:
     websocket = pytest.importorskip("websocket")
     with FoxgloveLive("127.0.0.1", 0, allowed_origins=("https://tools.example:8443",)) as live:
         url = f"ws://127.0.0.1:{live.port}"
         with pytest.raises(websocket.WebSocketBadStatusException) as info:
-            websocket.create_connection(url, subprotocols=[watcher.SUBPROTOCOL], timeout=2,
+            websocket.create_connection(url, subprotocols=[foxglove_watch.SUBPROTOCOL], timeout=2,
                                         origin="https://app.foxglove.dev")  # not listed here
         assert info.value.status_code == 403
-        ws = websocket.create_connection(url, subprotocols=[watcher.SUBPROTOCOL], timeout=2,
+        ws = websocket.create_connection(url, subprotocols=[foxglove_watch.SUBPROTOCOL], timeout=2,
                                          origin="https://TOOLS.example:8443/")
         try:
             first = json.loads(ws.recv())  # the server's own hello, through the front
