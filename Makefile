@@ -7,8 +7,8 @@ PY     := $(VENV)/bin/python
 DIPD   := $(VENV)/bin/dipd
 STAMP  := $(VENV)/.dipd-installed
 
-.PHONY: run test hil lint bench replay venv models parity clean install uninstall check-prefix \
-	check-install-python
+.PHONY: run test check hil lint bench replay venv models parity clean install uninstall \
+	check-prefix check-install-python
 
 # Install locations (`sudo make install`; DESTDIR stages into a temporary root).
 # The service runs with DynamicUser= and ProtectHome=, so its interpreter must live outside
@@ -40,6 +40,13 @@ replay: $(STAMP)
 test: $(STAMP)
 	$(PY) -m ruff check dipd tests tools hil_tests
 	$(PY) -m pytest
+
+## check: the edit loop: lint, then the tests not marked slow or sitl, on 2 workers (pytest-xdist;
+## a test group that measures time, or shares one run, stays on one worker). `make test` runs all.
+CHECK_WORKERS ?= 2
+check: $(STAMP)
+	$(PY) -m ruff check dipd tests tools hil_tests
+	$(PY) -m pytest -q -n $(CHECK_WORKERS) --dist loadgroup -m "not slow and not sitl"
 
 ## hil: the hardware-in-the-loop suite alone (DIPD_HIL_PORT=/dev/ttyACM0: a real board; docs/hil.md)
 hil: $(STAMP)

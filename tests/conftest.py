@@ -42,14 +42,56 @@ SIM = ROOT / "config" / "sim.yaml"
 # Tests of several seconds each (measured with --durations on 2 cores): `make check` skips
 # them, `make test` runs them.  A module name marks the whole module.
 SLOW_MODULES = {
-    "test_install.py": "make install builds a venv and pip-installs dipd (a minute or more)",
+    "test_install.py": "make install builds a venv and pip-installs dipd (about a minute)",
 }
 SLOW_TESTS = {
+    "test_daemon.py::test_simulated_mission_arrives_and_ends_neutral":
+        "a whole simulated mission in real time (15 s)",
+    "test_daemon.py::test_autopilot_link_without_arming_streams_only_while_in_control":
+        "a mission against the autopilot emulator in real time (15 s)",
+    "test_daemon.py::test_camera_stall_mid_approach_goes_neutral_and_reopens":
+        "an approach, a camera stall and the reopen, in real time (8 s)",
+    "test_daemon.py::test_a_frozen_camera_ends_the_approach_and_blocks_new_missions":
+        "an approach and the frozen-camera timeout, in real time (8 s)",
+    "test_daemon.py::test_systemd_pings_stop_when_the_capture_loop_really_hangs":
+        "waits out the watchdog in real time (7 s)",
+    "test_pose.py::test_unsmoothed_video_mode_is_farther_from_mediapipe":
+        "the pose model on every frame of a real video, twice (7 s)",
+    "test_pose.py::test_video_mode_matches_mediapipe_video_mode_on_a_real_video":
+        "the pose model on every frame of a real video (6 s)",
+    "test_eval.py::test_simulation_is_seeded_and_reproduces_the_papers_ordering":
+        "two Monte Carlo runs over diver geometry (7 s)",
+    "test_can_link.py::test_one_silent_esc_of_three_means_no_mission_and_no_thrust":
+        "waits out the ESC health timeout in real time (6 s)",
 }
 
-# Tests whose verdict is a duration or a rate: on one xdist worker, one at a time, so that
-# they never share the 2 cores with each other.
+# Tests whose verdict is a duration or a rate: one xdist worker runs them one after another,
+# so that they never run beside each other (the other worker still runs the rest).
 TIMING_TESTS = {
+    "test_webview.py::test_feeders_never_wait_for_the_encoder_or_a_stalled_client":
+        "2000 frames offered within 20 s",
+    "test_webview.py::test_encoding_is_capped_at_max_fps_whatever_the_clients":
+        "50 offers within one 1/5 s encoding period",
+    "test_webview.py::test_state_json_has_the_clocks_progress_and_ranges_the_page_shows":
+        "a state clock read after 0.3 s and below 0.2 s",
+    "test_webview.py::test_connections_are_capped_without_a_thread_each":
+        "three connections served within 0.3 s",
+    "test_webview.py::test_a_client_trickling_its_request_is_cut_off_at_the_deadline":
+        "a 0.6 s request deadline against a byte every 0.1 s",
+    "test_webview.py::test_the_page_in_headless_chromium_loads_streams_and_shows_the_state":
+        "frame rates shown by the page; and the module's one Chromium",
+    "test_webview.py::test_with_a_token_the_page_works_after_one_visit_with_it":
+        "the module's one Chromium, with the test above",
+    "test_foxglove.py::test_a_viewer_gets_records_and_newest_frames_at_frame_rate":
+        "the median gap of a 5 fps stream",
+    "test_live_access.py::test_the_front_caps_connections_and_cuts_a_slow_request":
+        "a 0.5 s request deadline answered within 2 s",
+    "test_mavlink_link.py::test_wait_command_is_bounded": "a 0.2 s wait within 1 s",
+    "test_doctor.py::test_a_hanging_check_is_cut_off": "a 0.2 s bound within 1 s",
+    "test_doctor.py::test_silent_board_fails_no_reply": "a 400 ms health timeout within 5 s",
+    "test_sim.py::test_rendering_is_cheap": "the median time of a frame",
+    "test_recording.py::test_a_stuck_disk_drops_records_instead_of_blocking":
+        "records dropped within 5 s, not blocked",
 }
 
 # Fixtures whose one expensive run is shared by several modules: their tests go to one worker
