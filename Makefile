@@ -7,8 +7,8 @@ PY     := $(VENV)/bin/python
 DIPD   := $(VENV)/bin/dipd
 STAMP  := $(VENV)/.dipd-installed
 
-.PHONY: run test check hil lint bench replay venv models parity clean install uninstall \
-	check-prefix check-install-python
+.PHONY: run test check hil lint bench replay venv models parity clean install install-venv \
+	install-files uninstall check-prefix check-install-python
 
 # Install locations (`sudo make install`; DESTDIR stages into a temporary root).
 # The service runs with DynamicUser= and ProtectHome=, so its interpreter must live outside
@@ -41,12 +41,14 @@ test: $(STAMP)
 	$(PY) -m ruff check dipd tests tools hil_tests
 	$(PY) -m pytest
 
-## check: the edit loop: lint, then the tests not marked slow or sitl, on 2 workers (pytest-xdist;
-## a test group that measures time, or shares one run, stays on one worker). `make test` runs all.
+## check: the edit loop: lint, then the tests not marked slow or sitl, on 2 workers (pytest-xdist),
+## those marked timing alone after them. `make test` runs every test.
 CHECK_WORKERS ?= 2
+CHECK_TESTS   := not slow and not sitl
 check: $(STAMP)
 	$(PY) -m ruff check dipd tests tools hil_tests
-	$(PY) -m pytest -q -n $(CHECK_WORKERS) --dist loadgroup -m "not slow and not sitl"
+	$(PY) -m pytest -q -n $(CHECK_WORKERS) --dist loadgroup -m "$(CHECK_TESTS) and not timing"
+	$(PY) -m pytest -q -m "$(CHECK_TESTS) and timing"
 
 ## hil: the hardware-in-the-loop suite alone (DIPD_HIL_PORT=/dev/ttyACM0: a real board; docs/hil.md)
 hil: $(STAMP)
@@ -75,7 +77,12 @@ parity:
 
 ## install: dipd in its own virtualenv under $(PREFIX), the unit, and /etc/dipd/dipd.yaml
 ## (the config only when none is there: tuned gains are never overwritten)
-install: check-prefix check-install-python
+install: check-prefix check-install-python install-venv install-files
+	@echo "installed. Now: sudo systemctl daemon-reload && sudo systemctl enable --now dipd"
+
+# The two halves of install: the venv (pip: the minute), and the unit and the config (a second;
+# tests/test_install.py runs this half again to show a tuned config survives a reinstall).
+install-venv: check-prefix check-install-python
 	$(INSTALL_PYTHON) -m venv --copies $(DESTDIR)$(PREFIX)/venv
 	$(DESTDIR)$(PREFIX)/venv/bin/python -m pip install --quiet --upgrade pip
 	$(DESTDIR)$(PREFIX)/venv/bin/python -m pip install --quiet .
@@ -84,6 +91,9 @@ install: check-prefix check-install-python
 	  grep -rlI --null "$(DESTDIR)$(PREFIX)" $(DESTDIR)$(PREFIX)/venv | \
 	    xargs -0 -r sed -i "s#$(DESTDIR)$(PREFIX)#$(PREFIX)#g"; \
 	fi
+
+install-files: check-prefix
+	install -d -m 0755 $(DESTDIR)$(PREFIX)
 	sed -e "s#/opt/dipd#$(PREFIX)#g" -e "s#/etc/dipd#$(SYSCONFDIR)/dipd#g" systemd/dipd.service \
 	  > $(DESTDIR)$(PREFIX)/dipd.service.tmp
 	install -D -m 0644 $(DESTDIR)$(PREFIX)/dipd.service.tmp $(DESTDIR)$(UNITDIR)/dipd.service
@@ -95,7 +105,6 @@ install: check-prefix check-install-python
 	else \
 	  install -m 0644 config/dipd.yaml $(DESTDIR)$(SYSCONFDIR)/dipd/dipd.yaml; \
 	fi
-	@echo "installed. Now: sudo systemctl daemon-reload && sudo systemctl enable --now dipd"
 
 ## uninstall: removes what install added; a config you changed stays
 uninstall: check-prefix

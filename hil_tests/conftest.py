@@ -34,7 +34,7 @@ SLOW = {
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """A deadline on every HIL test (a hung process must fail the test, not the CI job); the
-    ``sitl`` marker on those that boot ArduSub's firmware (through the ``sitl`` fixture), and
+    ``sitl`` marker on those that boot ArduSub's firmware (test_sitl_*, the ``sitl`` fixture), and
     ``slow`` on those that run dipd as a process (see SLOW below)."""
     here = Path(__file__).resolve().parent
     for item in items:
@@ -42,9 +42,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.hil)
             if item.get_closest_marker("timeout") is None:
                 item.add_marker(pytest.mark.timeout(DEFAULT_TIMEOUT_S, method="signal"))
-            if "sitl" in getattr(item, "fixturenames", ()):
-                item.add_marker(pytest.mark.sitl)
             name = Path(str(item.fspath)).name
+            if name.startswith("test_sitl_") or "sitl" in getattr(item, "fixturenames", ()):
+                item.add_marker(pytest.mark.sitl)
             test = item.nodeid.split("::", 1)[-1].split("[", 1)[0]
             if name in SLOW or f"{name}::{test}" in SLOW:
                 item.add_marker(pytest.mark.slow)

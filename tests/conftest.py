@@ -2,10 +2,11 @@
 for every test that reads a whole run, and each test session's own lock folder.
 
 Also the suite's markers (pyproject's ``[tool.pytest.ini_options]``): ``slow`` for tests that
-cost seconds each (left out of ``make check``, kept in ``make test``), and an ``xdist_group``
-for tests that measure time or share one expensive fixture, so that ``pytest -n 2 --dist
-loadgroup`` runs each group on one worker.  The lists are here, not in the files, because the
-files belong to other work in flight; each entry says why.
+cost seconds each (left out of ``make check``, kept in ``make test``), ``timing`` for tests
+whose verdict is a duration or a rate (``make check`` runs them alone, after the rest), and an
+``xdist_group`` for the tests that share one expensive run, so that ``pytest -n 2 --dist
+loadgroup`` gives them one worker.  The lists are here, not in the files, because the files
+belong to other work in flight; each entry says why.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ SIM = ROOT / "config" / "sim.yaml"
 # them, `make test` runs them.  A module name marks the whole module.
 SLOW_MODULES = {
     "test_install.py": "make install builds a venv and pip-installs dipd (about a minute)",
+    "test_tracking_truth.py": "renders and tracks a clip per scene (4-9 s each)",
 }
 SLOW_TESTS = {
     "test_daemon.py::test_simulated_mission_arrives_and_ends_neutral":
@@ -63,10 +65,18 @@ SLOW_TESTS = {
         "two Monte Carlo runs over diver geometry (7 s)",
     "test_can_link.py::test_one_silent_esc_of_three_means_no_mission_and_no_thrust":
         "waits out the ESC health timeout in real time (6 s)",
+    "test_plot.py::test_full_mission_writes_four_pngs": "matplotlib draws the four charts (10 s)",
+    "test_box_trackers.py::test_a_still_scene_never_grows_the_box":
+        "tracks a long still clip with each tracker (10-19 s each)",
+    "test_box_trackers.py::test_an_approach_grows_the_box_with_the_object":
+        "tracks a rendered approach with each tracker (7 s each)",
+    "test_sim.py::test_an_approach_on_the_truth_converges_and_stops":
+        "a closed-loop approach in the simulator (11 s)",
+    "test_tracker.py::test_follows_a_moving_disc": "tracks a long rendered clip (6 s)",
 }
 
-# Tests whose verdict is a duration or a rate: one xdist worker runs them one after another,
-# so that they never run beside each other (the other worker still runs the rest).
+# Tests whose verdict is a duration or a rate, marked ``timing``: `make check` runs them alone,
+# after the rest, so that no other test of the run competes for the 2 cores.
 TIMING_TESTS = {
     "test_webview.py::test_feeders_never_wait_for_the_encoder_or_a_stalled_client":
         "2000 frames offered within 20 s",
@@ -92,6 +102,8 @@ TIMING_TESTS = {
     "test_sim.py::test_rendering_is_cheap": "the median time of a frame",
     "test_recording.py::test_a_stuck_disk_drops_records_instead_of_blocking":
         "records dropped within 5 s, not blocked",
+    "test_doctor.py::test_sim_and_fake_link_pass_except_the_unit":
+        "the simulated camera's measured rate must reach 80 % of 30 fps",
 }
 
 # Fixtures whose one expensive run is shared by several modules: their tests go to one worker
@@ -100,7 +112,11 @@ SHARED_RUN_FIXTURES = {"sim_mission": "one simulated mission, 20-40 s of real ti
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The lists above, on the tests of this folder (the hook sees hil_tests' items too)."""
+    here = Path(__file__).resolve().parent
     for item in items:
+        if Path(str(item.fspath)).resolve().parent != here:
+            continue
         name = Path(str(item.fspath)).name
         test = item.nodeid.split("::", 1)[-1]
         base = test.split("[", 1)[0]
@@ -109,8 +125,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         shared = [f for f in SHARED_RUN_FIXTURES if f in getattr(item, "fixturenames", ())]
         if shared:
             item.add_marker(pytest.mark.xdist_group(shared[0]))
-        elif f"{name}::{base}" in TIMING_TESTS:
-            item.add_marker(pytest.mark.xdist_group("timing"))
+        if f"{name}::{base}" in TIMING_TESTS:
+            item.add_marker(pytest.mark.timing)
 
 
 # --------------------------------------------------------------------------- isolation

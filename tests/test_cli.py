@@ -20,6 +20,7 @@ from dipd.telemetry import read_telemetry
 
 ROOT = Path(__file__).resolve().parents[1]
 SIM = ROOT / "config" / "sim.yaml"
+pytestmark = pytest.mark.usefixtures("cached_models")  # the bundled models, loaded once
 
 
 def _dipd(*args: str, **kw) -> subprocess.CompletedProcess[str]:

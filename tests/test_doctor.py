@@ -25,6 +25,7 @@ from dipd.config import Config
 from dipd.doctor import CHECKS, CheckResult, doctor_main, run_bounded
 
 SECONDS = 0.3  # camera measurement window: enough frames at 30 fps for a rate
+pytestmark = pytest.mark.usefixtures("cached_models")  # the bundled models, loaded once
 
 
 def write_config(tmp_path: Path, text: str, name: str = "dipd.yaml") -> Path:

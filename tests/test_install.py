@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -49,9 +50,15 @@ def test_install_keeps_tuned_config_and_uninstall_removes_the_rest(tmp_path: Pat
     assert {p.name for p in models} >= {"NOTICE", "pose_detection.onnx", "pose_landmark_full.onnx"}
 
     conf.write_text(conf.read_text().replace("kp: 1.2", "kp: 1.5"))  # the user tunes a gain
-    r = make("install", root)
+    # Reinstalled: the half of `make install` that writes the unit and the config (the venv
+    # half, pip, would cost another half minute and never touches the config).
+    rules = make("install", root, "-pn").stdout  # make's own reading of the Makefile
+    assert re.search(r"^install: .*\binstall-files\b", rules, re.M), "install-files not in install"
+    unit.write_text("stale")
+    r = make("install-files", root)
     assert r.returncode == 0 and "kept the existing" in r.stdout
     assert "kp: 1.5" in conf.read_text()
+    assert "ExecStart=/opt/dipd/venv/bin/dipd run" in unit.read_text()  # the unit is renewed
 
     r = make("uninstall", root)
     assert r.returncode == 0, r.stderr

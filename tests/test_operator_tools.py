@@ -8,7 +8,7 @@ import pytest
 from dipd.cli import main
 from dipd.recording import CAMERA_TOPIC, read_recording_frames, read_recording_records
 
-pytestmark = pytest.mark.usefixtures("cached_models")
+pytestmark = pytest.mark.usefixtures("cached_models")  # the bundled models, loaded once
 
 
 @pytest.mark.timeout(180)  # the first test to ask pays for the mission

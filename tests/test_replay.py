@@ -25,6 +25,7 @@ from dipd.sources import files
 from dipd.sources.files import BadFrame, FileSource, Frame, read_image
 
 DATA = Path(__file__).resolve().parent / "data"
+pytestmark = pytest.mark.usefixtures("cached_models")  # the bundled models, loaded once
 
 
 @pytest.fixture(scope="module")
