@@ -66,6 +66,15 @@ SLOW_TESTS = {
     "test_can_link.py::test_one_silent_esc_of_three_means_no_mission_and_no_thrust":
         "waits out the ESC health timeout in real time (6 s)",
     "test_plot.py::test_full_mission_writes_four_pngs": "matplotlib draws the four charts (10 s)",
+    "test_plot.py::test_format_svg_and_pdf_from_the_cli": "the four charts as SVG, as PDF (6-11 s)",
+    "test_plot.py::test_empty_mission_skips_pid_and_says_why":
+        "draws three charts to files (4-12 s)",
+    "test_plot.py::test_telemetry_class_output_and_a_truncated_last_line":
+        "draws the charts to files (3-11 s)",
+    "test_bench.py::test_bench_json_has_every_figure": "every pipeline stage, timed (5-9 s)",
+    "test_bench.py::test_bench_table": "every pipeline stage, timed (5-8 s)",
+    "test_box_trackers.py::test_follows_a_moving_object_and_keeps_its_size":
+        "tracks a rendered clip with each tracker (4-7 s each)",
     "test_box_trackers.py::test_a_still_scene_never_grows_the_box":
         "tracks a long still clip with each tracker (10-19 s each)",
     "test_box_trackers.py::test_an_approach_grows_the_box_with_the_object":
