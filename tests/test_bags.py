@@ -29,6 +29,8 @@ from dipd.replay import run_replay
 from dipd.sources.bags import COMPRESSED, RAW, BagSource, image_from_msg
 from dipd.sources.files import BadFrame, FileSource, Frame
 
+pytestmark = pytest.mark.usefixtures("cached_models")  # the bundled models, loaded once
+
 DATA = Path(__file__).resolve().parent / "data"
 ROS1 = get_typestore(Stores.ROS1_NOETIC)
 ROS2 = get_typestore(Stores.ROS2_HUMBLE)

@@ -37,6 +37,8 @@ from dipd.replay import run_replay
 from dipd.sources.files import FileSource, Frame, input_kind
 from dipd.telemetry import Fanout, Telemetry
 
+pytestmark = pytest.mark.usefixtures("cached_models")  # the bundled models, loaded once
+
 
 def _frame(i: int, size: tuple[int, int] = (160, 120)) -> np.ndarray:
     """A frame whose content says which one it is (a bright bar at column 10·i)."""
