@@ -115,9 +115,12 @@ TIMING_TESTS = {
         "the simulated camera's measured rate must reach 80 % of 30 fps",
 }
 
-# Fixtures whose one expensive run is shared by several modules: their tests go to one worker
-# (a session fixture is per worker).
-SHARED_RUN_FIXTURES = {"sim_mission": "one simulated mission, 20-40 s of real time"}
+# Fixtures whose one expensive run is shared by several modules: their tests are slow, and go
+# to one xdist worker (a session fixture is per worker).
+SHARED_RUN_FIXTURES = {
+    "sim_mission": "one simulated mission in real time (20-40 s); its frame watchdog rightly "
+                   "faults the run when the cores are contended, as beside other tests",
+}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -133,6 +136,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.slow)
         shared = [f for f in SHARED_RUN_FIXTURES if f in getattr(item, "fixturenames", ())]
         if shared:
+            item.add_marker(pytest.mark.slow)
             item.add_marker(pytest.mark.xdist_group(shared[0]))
         if f"{name}::{base}" in TIMING_TESTS:
             item.add_marker(pytest.mark.timing)
