@@ -35,7 +35,7 @@ SLOW = {
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """A deadline on every HIL test (a hung process must fail the test, not the CI job); the
     ``sitl`` marker on those that boot ArduSub's firmware (test_sitl_*, the ``sitl`` fixture), and
-    ``slow`` on those that run dipd as a process (see SLOW below)."""
+    ``slow`` on those listed in SLOW above."""
     here = Path(__file__).resolve().parent
     for item in items:
         if here in Path(str(item.fspath)).resolve().parents:
