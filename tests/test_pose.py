@@ -16,7 +16,14 @@ import pytest
 
 from dipd.config import Config, RuntimeConfig
 from dipd.errors import ModelError
-from dipd.perception.blazepose import Roi, letterbox_roi
+from dipd.perception.blazepose import (
+    DETECTOR_OUTPUTS,
+    LANDMARK_OUTPUTS,
+    SEGMENTATION_OUTPUT,
+    LandmarkModel,
+    Roi,
+    letterbox_roi,
+)
 from dipd.perception.models import choose_providers, default_models_dir
 from dipd.perception.pose import LANDMARK_NAMES, BlazePose
 
@@ -78,6 +85,35 @@ def test_padded_frame_keeps_the_face_in_place(blazepose, astronaut, mediapipe_re
     ref = np.array(mediapipe_reference["landmarks"])[:, :2] + [150, 0]
     err = np.linalg.norm(pose.xy - ref, axis=1)
     assert err[:11].max() < ARM_TOLERANCE_PX, err.round(1)
+
+
+def test_cut_landmark_model_equals_the_full_model(blazepose, astronaut) -> None:
+    """The session runs only what dipd reads, and what it reads is the full graph's answer."""
+    lm = blazepose.landmarker
+    full = lm.model.uncut()
+    assert full is not lm.model and full.nodes is None
+    before, after = lm.model.nodes
+    assert after < before * 0.95, lm.model.nodes
+    assert len(lm.model.outputs) == len(LANDMARK_OUTPUTS) < len(full.outputs)
+    with pytest.raises(ModelError, match="expected one output with shape \\(1, 256, 256, 1\\)"):
+        lm.model.output_index(*SEGMENTATION_OUTPUT)
+    roi = blazepose.detect(astronaut)[0].roi()
+    tensor = lm.preprocess(astronaut, roi)
+    cut_out, full_out = lm.model.run(tensor), full.run(tensor)
+    for spec in LANDMARK_OUTPUTS:  # landmarks, pose flag, heatmap
+        a, b = cut_out[lm.model.output_index(*spec)], full_out[full.output_index(*spec)]
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-4, err_msg=spec[0])
+    np.testing.assert_allclose(lm(astronaut, roi).landmarks,
+                               LandmarkModel(full)(astronaut, roi).landmarks, atol=1e-4)
+    assert lm.segmentation(astronaut, roi).shape == (256, 256)
+
+
+def test_detector_reads_all_its_outputs(blazepose) -> None:
+    """Both detector heads are read (boxes and scores), so nothing is cut there."""
+    det = blazepose.detector.model
+    assert len(det.outputs) == len(DETECTOR_OUTPUTS) and det.nodes[0] == det.nodes[1]
+    assert det.uncut() is det
 
 
 def test_rotated_roi_gives_rotated_landmarks(blazepose, astronaut) -> None:
@@ -234,7 +270,7 @@ def test_garbage_model_without_hash_check_fails_to_load_by_name(tmp_path: Path) 
     cfg = dataclasses.replace(
         Config().pose, models_dir=str(models), runtime=RuntimeConfig(verify_hashes=False)
     )
-    with pytest.raises(ModelError, match=r"pose_detection\.onnx: onnxruntime cannot load it"):
+    with pytest.raises(ModelError, match=r"pose_detection\.onnx: onnx(runtime)? cannot load it"):
         BlazePose(cfg, warm_up=False)
 
 

@@ -181,11 +181,7 @@ def attach_poses(scenes: list[Scene], model: BlazePose, *, reference_arm: bool =
 def person_mask(model: BlazePose, image: np.ndarray, pose: Pose) -> np.ndarray:
     """The landmark model's own person segmentation (its ``segmentation`` output, which dipd's
     pose stage does not use), in image pixels: where an object cannot be in front of the diver."""
-    lm = model.landmarker
-    out = lm.model.run(lm.preprocess(image, pose.roi))
-    i = lm.model.output_index("shape (1, 256, 256, 1)",
-                              lambda sh: len(sh) == 4 and sh[-1] == 1 and sh[1] == sh[2])
-    seg = out[i][0, :, :, 0].astype(np.float32)
+    seg = model.landmarker.segmentation(image, pose.roi).astype(np.float32)
     h, w = image.shape[:2]
     full = cv2.warpAffine(seg, pose.roi.crop_to_image(seg.shape[0]), (w, h),
                           flags=cv2.INTER_LINEAR, borderValue=-100.0)

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from dipd.errors import ModelError
-from dipd.perception.models import OnnxModel
+from dipd.perception.models import OnnxModel, OutputSpec
 
 DETECTOR_SIZE = 224
 LANDMARK_SIZE = 256
@@ -32,6 +32,22 @@ ROI_SCALE = 1.25
 HEATMAP_KERNEL = 7
 HEATMAP_MIN_CONFIDENCE = 0.5
 NMS_IOU = 0.3
+
+# What each network's caller reads, by shape, in the order it reads them.  The detector's two
+# outputs are both read; the landmark model's ``segmentation`` (256×256, half its time) and
+# ``world_landmarks`` are not, so the landmark graph is cut to these three at load.
+DETECTOR_OUTPUTS: tuple[OutputSpec, ...] = (
+    ("shape (1, N, 12)", lambda s: len(s) == 3 and s[-1] == 12),
+    ("shape (1, N, 1)", lambda s: len(s) == 3 and s[-1] == 1),
+)
+LANDMARK_OUTPUTS: tuple[OutputSpec, ...] = (
+    ("shape (1, 195)", lambda s: tuple(s) == (1, NUM_LANDMARKS * 5)),
+    ("shape (1, 1)", lambda s: tuple(s) == (1, 1)),
+    ("shape (1, 64, 64, 39)", lambda s: len(s) == 4 and s[-1] == NUM_LANDMARKS),
+)
+SEGMENTATION_OUTPUT: OutputSpec = (
+    "shape (1, 256, 256, 1)", lambda s: len(s) == 4 and s[-1] == 1 and s[1] == s[2]
+)
 
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
@@ -176,8 +192,7 @@ class PoseDetector:
         expect = (1, DETECTOR_SIZE, DETECTOR_SIZE, 3)
         if model.input_shape != expect:
             raise ModelError(f"{model.path}: detector input {model.input_shape}, expected {expect}")
-        self._i_reg = model.output_index("shape (1, N, 12)", lambda s: len(s) == 3 and s[-1] == 12)
-        self._i_score = model.output_index("shape (1, N, 1)", lambda s: len(s) == 3 and s[-1] == 1)
+        self._i_reg, self._i_score = (model.output_index(*o) for o in DETECTOR_OUTPUTS)
         self.anchors = ssd_anchors()
 
     def preprocess(self, frame_bgr: np.ndarray) -> tuple[np.ndarray, Roi]:
@@ -273,12 +288,7 @@ class LandmarkModel:
         expect = (1, LANDMARK_SIZE, LANDMARK_SIZE, 3)
         if model.input_shape != expect:
             raise ModelError(f"{model.path}: landmark input {model.input_shape}, expected {expect}")
-        n = NUM_LANDMARKS
-        self._i_lm = model.output_index("shape (1, 195)", lambda s: tuple(s) == (1, n * 5))
-        self._i_flag = model.output_index("shape (1, 1)", lambda s: tuple(s) == (1, 1))
-        self._i_hm = model.output_index(
-            "shape (1, 64, 64, 39)", lambda s: len(s) == 4 and s[-1] == n
-        )
+        self._i_lm, self._i_flag, self._i_hm = (model.output_index(*o) for o in LANDMARK_OUTPUTS)
 
     def preprocess(self, frame_bgr: np.ndarray, roi: Roi) -> np.ndarray:
         crop = roi.crop(frame_bgr, LANDMARK_SIZE, cv2.BORDER_REPLICATE)
@@ -299,3 +309,12 @@ class LandmarkModel:
 
     def __call__(self, frame_bgr: np.ndarray, roi: Roi) -> LandmarkOutput:
         return self.decode(self.model.run(self.preprocess(frame_bgr, roi)), roi)
+
+    def segmentation(self, frame_bgr: np.ndarray, roi: Roi) -> np.ndarray:
+        """The person-segmentation logits (256×256, in the ROI) that the pose stage never reads.
+
+        Runs the uncut model (opened on first use), so only a tool that asks pays for it.
+        """
+        full = self.model.uncut()
+        out = full.run(self.preprocess(frame_bgr, roi))
+        return out[full.output_index(*SEGMENTATION_OUTPUT)][0, :, :, 0]

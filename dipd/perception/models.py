@@ -7,6 +7,11 @@ configuration, falling back to the CPU with a log line, each with the options
 ``pose.runtime.tensorrt`` / ``pose.runtime.cuda`` give it, and one warm-up inference so the
 first real frame is not the slow one (with TensorRT, that is where the engine is built, or read
 from its cache).
+
+A caller may name the outputs it reads (``keep``): the graph is then cut, in memory, to what
+those outputs need before onnxruntime sees it, so a network's unread heads (the landmark model's
+256×256 person segmentation is half its time) are never computed.  The file on disk, and so
+its hash, stays the converted MediaPipe model.
 """
 
 from __future__ import annotations
@@ -27,6 +32,9 @@ from dipd.config import RuntimeConfig
 from dipd.errors import ModelError
 
 log = logging.getLogger(__name__)
+
+# An output the caller reads: a description for errors, and a test of its shape.
+OutputSpec = tuple[str, Callable[[tuple[object, ...]], bool]]
 
 NOTICE_LINE = re.compile(r"^sha256 ([0-9a-f]{64})  (\S+\.onnx)\s*$")
 
@@ -138,13 +146,69 @@ def _session_providers(chosen: Sequence[str], runtime: RuntimeConfig) -> list[An
     return [(p, options[p]) if p in options else p for p in chosen]
 
 
-class OnnxModel:
-    """One onnxruntime session with its input name and outputs identified by shape."""
+def _shape(value_info: Any) -> tuple[object, ...]:
+    """An ONNX ValueInfo's shape as onnxruntime reports it (ints, names for free dimensions)."""
+    dims = value_info.type.tensor_type.shape.dim
+    return tuple(d.dim_value if d.HasField("dim_value") else (d.dim_param or None) for d in dims)
 
-    def __init__(self, path: Path, runtime: RuntimeConfig, notice: Path | None = None) -> None:
+
+def pick_output(path: Path, outputs: Sequence[tuple[str, tuple[object, ...]]],
+                spec: OutputSpec) -> int:
+    """Index of the single output whose shape satisfies the spec's test, else a ModelError."""
+    shape_test, predicate = spec
+    hits = [i for i, (_n, s) in enumerate(outputs) if predicate(s)]
+    if len(hits) != 1:
+        raise ModelError(
+            f"{path}: expected one output with {shape_test}, found "
+            f"{[outputs[i] for i in hits] or 'none'} among {list(outputs)}"
+        )
+    return hits[0]
+
+
+def cut_to_outputs(path: Path, keep: Sequence[OutputSpec]) -> tuple[bytes, int, int]:
+    """The model at ``path`` cut to the outputs ``keep`` names, as bytes for onnxruntime.
+
+    Returns (model bytes, nodes before, nodes after).  The kept outputs come in ``keep``'s
+    order; every node and weight that only an unkept output needs is gone.
+    """
+    import onnx
+    import onnx.utils
+
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ModelError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    try:
+        proto = onnx.load_model_from_string(data)
+    except Exception as exc:  # onnx raises protobuf's DecodeError and its own types
+        raise ModelError(f"{path}: onnx cannot load it: not an ONNX model ({exc})") from None
+    graph = proto.graph
+    outputs = [(o.name, _shape(o)) for o in graph.output]
+    names = [outputs[pick_output(path, outputs, spec)][0] for spec in keep]
+    before = len(graph.node)
+    if names == [n for n, _s in outputs]:
+        return data, before, before
+    weights = {t.name for t in graph.initializer}
+    inputs = [i.name for i in graph.input if i.name not in weights]
+    cut = onnx.utils.Extractor(proto).extract_model(inputs, names)
+    return cut.SerializeToString(), before, len(cut.graph.node)
+
+
+class OnnxModel:
+    """One onnxruntime session with its input name and outputs identified by shape.
+
+    ``keep``: the outputs the caller reads, in the order it wants them; the graph is cut to
+    them at load (see the module's docstring).  ``None`` loads every output.
+    """
+
+    def __init__(self, path: Path, runtime: RuntimeConfig, notice: Path | None = None,
+                 *, keep: Sequence[OutputSpec] | None = None) -> None:
         import onnxruntime as ort  # imported here: `dipd --help` should not pay for it
 
         self.path = path
+        self.nodes: tuple[int, int] | None = None  # (in the file, run) when cut
+        self._load_args = (runtime, notice)
+        self._uncut: OnnxModel | None = None
         if runtime.verify_hashes:
             verify_model(path, notice or path.parent / "NOTICE")
         elif not path.is_file():
@@ -159,8 +223,12 @@ class OnnxModel:
         so.log_severity_level = 3
         providers = choose_providers(runtime.providers, ort.get_available_providers())
         self.warm_up_ms: float | None = None
+        model: str | bytes = str(path)
+        if keep is not None:
+            model, before, after = cut_to_outputs(path, keep)
+            self.nodes = (before, after)
         try:
-            self.session = ort.InferenceSession(str(path), sess_options=so,
+            self.session = ort.InferenceSession(model, sess_options=so,
                                                 providers=_session_providers(providers, runtime))
         except Exception as exc:  # onnxruntime raises its own, unexported exception types
             raise ModelError(f"{path}: onnxruntime cannot load it: {exc}") from None
@@ -173,19 +241,28 @@ class OnnxModel:
         self.input_name = inp.name
         self.input_shape = tuple(d if isinstance(d, int) else 1 for d in inp.shape)
         self.outputs = [(o.name, tuple(o.shape)) for o in self.session.get_outputs()]
-        log.info("loaded %s on %s", path.name, ", ".join(self.providers))
+        cut = ""
+        if self.nodes:
+            cut = f" (cut to {len(self.outputs)} outputs, {self.nodes[1]} of {self.nodes[0]} nodes)"
+        log.info("loaded %s on %s%s", path.name, ", ".join(self.providers), cut)
 
     def output_index(
         self, shape_test: str, predicate: Callable[[tuple[object, ...]], bool]
     ) -> int:
         """Index of the single output whose shape satisfies ``predicate``."""
-        hits = [i for i, (_n, s) in enumerate(self.outputs) if predicate(s)]
-        if len(hits) != 1:
-            raise ModelError(
-                f"{self.path}: expected one output with {shape_test}, found "
-                f"{[self.outputs[i] for i in hits] or 'none'} among {self.outputs}"
-            )
-        return hits[0]
+        return pick_output(self.path, self.outputs, (shape_test, predicate))
+
+    def uncut(self) -> OnnxModel:
+        """The same file with every output (its own session, opened on first use, then kept).
+
+        For the tools that read what the daemon's session no longer computes (the eval reads
+        the landmark model's person segmentation).
+        """
+        if self.nodes is None or self.nodes[0] == self.nodes[1]:
+            return self
+        if self._uncut is None:
+            self._uncut = OnnxModel(self.path, *self._load_args)
+        return self._uncut
 
     def run(self, tensor: np.ndarray) -> list[np.ndarray]:
         return self.session.run(None, {self.input_name: tensor})

@@ -28,6 +28,8 @@ import numpy as np
 
 from dipd.config import PoseConfig
 from dipd.perception.blazepose import (
+    DETECTOR_OUTPUTS,
+    LANDMARK_OUTPUTS,
     LandmarkModel,
     PoseDetection,
     PoseDetector,
@@ -83,8 +85,8 @@ class BlazePose:
     def __init__(self, cfg: PoseConfig, *, static: bool = False, warm_up: bool = True) -> None:
         models_dir = resolve_models_dir(cfg.models_dir)
         notice = models_dir / "NOTICE"
-        det = OnnxModel(models_dir / cfg.detector_model, cfg.runtime, notice)
-        lmk = OnnxModel(models_dir / cfg.landmark_model, cfg.runtime, notice)
+        det = OnnxModel(models_dir / cfg.detector_model, cfg.runtime, notice, keep=DETECTOR_OUTPUTS)
+        lmk = OnnxModel(models_dir / cfg.landmark_model, cfg.runtime, notice, keep=LANDMARK_OUTPUTS)
         self.detector = PoseDetector(det, cfg.min_detection_confidence)
         self.landmarker = LandmarkModel(lmk)
         self.cfg = cfg
