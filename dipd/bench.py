@@ -4,6 +4,9 @@ All variants run in one process, interleaved in short rounds, so that a noisy sh
 slows them alike and their *ratios* stay meaningful:
 
 * ``landmark_only``: the landmark network on a ready tensor: the ceiling for pose;
+* ``landmark_preprocess`` / ``landmark_decode``, ``detector_preprocess`` / ``detector_decode``:
+  the work around each network (the ROI warp into its input tensor; decoding, heatmap
+  refinement, NMS), so that what pose video costs beyond the ceiling is accounted for;
 * ``pose_video``: BlazePose in video mode (tracking; the detector only to re-acquire);
 * ``pose_detect_every_frame``: detector + landmarks on every frame (static mode);
 * ``dip_step``: the whole DIP step in video mode: pose + AOI + object (the configured
@@ -100,8 +103,12 @@ def run_bench(
     if roi is None:
         raise InputError(f"{input_path}: no person detected in the first frame; pick a frame with "
                          "a person so every stage runs")
-    lm_tensor = pose.landmarker.preprocess(frames[0], roi)
-    det_tensor, _ = det.preprocess(frames[0])
+    lm = pose.landmarker
+    lm_tensor = lm.preprocess(frames[0], roi).copy()  # preprocess reuses its buffer
+    lm_out = lm.model.run(lm_tensor)
+    det_tensor, det_roi = det.preprocess(frames[0])
+    det_tensor = det_tensor.copy()
+    det_out = det.model.run(det_tensor)
     counter = {"i": 0}
 
     def next_frame() -> np.ndarray:
@@ -131,7 +138,11 @@ def run_bench(
 
     variants: dict[str, Callable[[], None]] = {
         "landmark_only": lambda: lm_model.run(lm_tensor),
+        "landmark_preprocess": lambda: lm.preprocess(next_frame(), roi),
+        "landmark_decode": lambda: lm.decode(lm_out, roi),
         "detector_only": lambda: det.model.run(det_tensor),
+        "detector_preprocess": lambda: det.preprocess(next_frame()),
+        "detector_decode": lambda: det.decode_outputs(det_out, det_roi),
         "pose_video": pose_video,
         "pose_detect_every_frame": pose_static,
         "dip_step": dip_step,

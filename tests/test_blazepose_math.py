@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dipd.perception.blazepose import (
+    InputTensor,
     Roi,
     letterbox_roi,
     refine_with_heatmap,
@@ -90,6 +91,55 @@ def test_heatmap_refinement_at_the_border_uses_a_smaller_window() -> None:
     hm[0, 0, 0] = 10.0
     out = refine_with_heatmap(np.array([[0.5 / 64, 0.5 / 64]]), hm)
     np.testing.assert_allclose(out[0], [0.0, 0.0], atol=1e-3)
+
+
+def _refine_loop(xy: np.ndarray, hm: np.ndarray, kernel: int = 7, min_conf: float = 0.5):
+    """MediaPipe's RefineLandmarksFromHeatmapCalculator written as its loops, for reference."""
+    h, w, _ = hm.shape
+    out = xy.copy()
+    off = (kernel - 1) // 2
+    for i, (x, y) in enumerate(xy):
+        col, row = int(x * w), int(y * h)  # truncation toward zero, as the C++ cast
+        if not (0 <= col < w and 0 <= row < h):
+            continue
+        total = peak = wc = wr = 0.0
+        for r in range(max(0, row - off), min(h, row + off + 1)):
+            for c in range(max(0, col - off), min(w, col + off + 1)):
+                conf = 1.0 / (1.0 + math.exp(-float(hm[r, c, i])))
+                total, peak = total + conf, max(peak, conf)
+                wc, wr = wc + c * conf, wr + r * conf
+        if peak >= min_conf and total > 0:
+            out[i] = (wc / w / total, wr / h / total)
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), spread=st.floats(0.5, 12.0))
+def test_vectorised_heatmap_refinement_equals_mediapipes_loops(seed: int, spread: float) -> None:
+    """Landmarks anywhere (inside, on the border, outside) on a random heatmap."""
+    rng = np.random.default_rng(seed)
+    hm = (rng.standard_normal((64, 64, 39)) * spread).astype(np.float32)
+    xy = rng.uniform(-0.1, 1.1, (39, 2))
+    xy[:4] = [[0.0, 0.0], [1.0 - 1e-9, 0.5], [0.5, 63.99 / 64], [-0.001, 0.5]]
+    np.testing.assert_allclose(refine_with_heatmap(xy, hm), _refine_loop(xy, hm), atol=1e-12)
+
+
+@pytest.mark.parametrize(("scale", "offset"), [(1 / 255, 0.0), (2 / 255, -1.0)])
+def test_input_tensor_is_the_rgb_crop_scaled_into_one_reused_buffer(scale, offset) -> None:
+    import cv2
+
+    rng = np.random.default_rng(3)
+    frame = rng.integers(0, 256, (120, 200, 3), dtype=np.uint8)
+    roi = Roi(90.0, 70.0, 150.0, 0.4)  # rotated, partly outside the frame
+    inp = InputTensor(64, scale, offset, cv2.BORDER_REPLICATE)
+    got = inp.fill(frame, roi)
+    crop = roi.crop(frame, 64, cv2.BORDER_REPLICATE)
+    want = cv2.cvtColor(crop, cv2.COLOR_BGR2RGB).astype(np.float32) * scale + offset
+    assert got.shape == (1, 64, 64, 3) and got.dtype == np.float32
+    np.testing.assert_allclose(got[0], want, atol=1e-6)
+    assert inp.fill(frame[::-1].copy(), roi) is got  # the same buffer, refilled
+    with pytest.raises(ValueError, match="uint8 BGR"):
+        inp.fill(frame.astype(np.float32), roi)
 
 
 def test_one_euro_constant_input_stays_and_steps_converge() -> None:

@@ -88,16 +88,47 @@ class Roi:
         """The four corners in image pixels (top-left, top-right, bottom-right, bottom-left)."""
         return self.to_image(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]))
 
-    def crop(self, frame: np.ndarray, out_size: int, border: int) -> np.ndarray:
-        """The ROI resampled to ``out_size``² (bilinear), outside the frame per ``border``."""
+    def crop(self, frame: np.ndarray, out_size: int, border: int,
+             dst: np.ndarray | None = None) -> np.ndarray:
+        """The ROI resampled to ``out_size``² (bilinear), outside the frame per ``border``.
+
+        ``dst``: an ``out_size``² array of the frame's type to write into (no allocation).
+        """
         return cv2.warpAffine(
             frame,
             self.crop_to_image(out_size),
             (out_size, out_size),
+            dst=dst,
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
             borderMode=border,
             borderValue=0,
         )
+
+
+class InputTensor:
+    """A network's preallocated NHWC float input, filled from a rotated ROI of a BGR frame.
+
+    Per frame: one affine warp (crop, rotation, resampling) into a preallocated uint8 crop,
+    then the colour order and the affine value scale ``pixel·scale + offset`` into the float
+    tensor, with nothing allocated.  The returned tensor is overwritten by the next ``fill``.
+    """
+
+    def __init__(self, size: int, scale: float, offset: float, border: int) -> None:
+        self.size, self.scale, self.offset, self.border = size, scale, offset, border
+        self._crop = np.empty((size, size, 3), np.uint8)
+        self._rgb = np.empty((size, size, 3), np.uint8)
+        self.tensor = np.empty((1, size, size, 3), np.float32)
+
+    def fill(self, frame_bgr: np.ndarray, roi: Roi) -> np.ndarray:
+        if frame_bgr.dtype != np.uint8 or frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3:
+            raise ValueError(f"expected an H×W×3 uint8 BGR frame, got {frame_bgr.dtype} "
+                             f"{frame_bgr.shape}")
+        roi.crop(frame_bgr, self.size, self.border, dst=self._crop)
+        cv2.cvtColor(self._crop, cv2.COLOR_BGR2RGB, dst=self._rgb)
+        # addWeighted is OpenCV's one-pass saturate(a·x + b·y + c) with a float output.
+        cv2.addWeighted(self._rgb, self.scale, self._rgb, 0.0, self.offset, dst=self.tensor[0],
+                        dtype=cv2.CV_32F)
+        return self.tensor
 
 
 def roi_from_keypoints(center: np.ndarray, scale_point: np.ndarray) -> Roi:
@@ -194,14 +225,13 @@ class PoseDetector:
             raise ModelError(f"{model.path}: detector input {model.input_shape}, expected {expect}")
         self._i_reg, self._i_score = (model.output_index(*o) for o in DETECTOR_OUTPUTS)
         self.anchors = ssd_anchors()
+        self._input = InputTensor(DETECTOR_SIZE, 2.0 / 255.0, -1.0, cv2.BORDER_CONSTANT)
 
     def preprocess(self, frame_bgr: np.ndarray) -> tuple[np.ndarray, Roi]:
+        """The letterboxed frame as the detector's [−1, 1] input (reused by the next call)."""
         h, w = frame_bgr.shape[:2]
         roi = letterbox_roi(w, h)
-        img = roi.crop(frame_bgr, DETECTOR_SIZE, cv2.BORDER_CONSTANT)
-        rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-        tensor = rgb.astype(np.float32) * np.float32(2.0 / 255.0) - np.float32(1.0)
-        return tensor[None], roi
+        return self._input.fill(frame_bgr, roi), roi
 
     def decode(
         self, raw_boxes: np.ndarray, raw_scores: np.ndarray, roi: Roi
@@ -232,6 +262,10 @@ class PoseDetector:
     def __call__(self, frame_bgr: np.ndarray) -> list[PoseDetection]:
         tensor, roi = self.preprocess(frame_bgr)
         outputs = self.model.run(tensor)
+        return self.decode_outputs(outputs, roi)
+
+    def decode_outputs(self, outputs: list[np.ndarray], roi: Roi) -> list[PoseDetection]:
+        """:meth:`decode` on the session's outputs as they come."""
         return self.decode(outputs[self._i_reg], outputs[self._i_score], roi)
 
 
@@ -247,7 +281,7 @@ def refine_with_heatmap(
     moves only where the heatmap is confident (max ≥ ``min_confidence``) and stays put outside
     the heatmap, as MediaPipe's RefineLandmarksFromHeatmapCalculator does.
     """
-    hm_h, hm_w, _ = heatmap.shape
+    hm_h, hm_w, n = heatmap.shape
     off = (kernel - 1) // 2
     cols = np.trunc(xy_unit[:, 0] * hm_w).astype(np.int64)
     rows = np.trunc(xy_unit[:, 1] * hm_h).astype(np.int64)
@@ -256,15 +290,18 @@ def refine_with_heatmap(
     if not np.any(inside):
         return out
     idx = np.nonzero(inside)[0]
-    padded = np.pad(heatmap, ((off, off), (off, off), (0, 0)), constant_values=-np.inf)
-    d = np.arange(kernel)
-    r = rows[idx][:, None, None] + d[None, :, None]  # padded coordinates of the window
-    c = cols[idx][:, None, None] + d[None, None, :]
-    conf = sigmoid(padded[r, c, idx[:, None, None]].astype(np.float64))  # (k, kernel, kernel)
+    d = np.arange(kernel) - off
+    r = rows[idx][:, None, None] + d[None, :, None]  # (k, kernel, 1): the window's rows
+    c = cols[idx][:, None, None] + d[None, None, :]  # (k, 1, kernel): its columns
+    valid = (r >= 0) & (r < hm_h) & (c >= 0) & (c < hm_w)  # the window, clipped to the map
+    # One gather for every window (flat indices into the H·W·N map), clipped then masked.
+    flat = (np.clip(r, 0, hm_h - 1) * hm_w + np.clip(c, 0, hm_w - 1)) * n + idx[:, None, None]
+    logits = heatmap.reshape(-1)[flat].astype(np.float64)
+    conf = np.where(valid, sigmoid(logits), 0.0)  # (k, kernel, kernel)
     total = conf.sum(axis=(1, 2))
     peak = conf.max(axis=(1, 2))
-    wcol = (conf * (c - off)).sum(axis=(1, 2))
-    wrow = (conf * (r - off)).sum(axis=(1, 2))
+    wcol = (conf * c).sum(axis=(1, 2))
+    wrow = (conf * r).sum(axis=(1, 2))
     ok = (peak >= min_confidence) & (total > 0)
     safe = np.where(total > 0, total, 1.0)
     out[idx[ok], 0] = wcol[ok] / hm_w / safe[ok]
@@ -289,11 +326,11 @@ class LandmarkModel:
         if model.input_shape != expect:
             raise ModelError(f"{model.path}: landmark input {model.input_shape}, expected {expect}")
         self._i_lm, self._i_flag, self._i_hm = (model.output_index(*o) for o in LANDMARK_OUTPUTS)
+        self._input = InputTensor(LANDMARK_SIZE, 1.0 / 255.0, 0.0, cv2.BORDER_REPLICATE)
 
     def preprocess(self, frame_bgr: np.ndarray, roi: Roi) -> np.ndarray:
-        crop = roi.crop(frame_bgr, LANDMARK_SIZE, cv2.BORDER_REPLICATE)
-        rgb = cv2.cvtColor(crop, cv2.COLOR_BGR2RGB)
-        return (rgb.astype(np.float32) * np.float32(1.0 / 255.0))[None]
+        """The ROI as the landmark model's [0, 1] input (reused by the next call)."""
+        return self._input.fill(frame_bgr, roi)
 
     def decode(self, outputs: list[np.ndarray], roi: Roi) -> LandmarkOutput:
         raw = outputs[self._i_lm].reshape(NUM_LANDMARKS, 5).astype(np.float64)
