@@ -65,6 +65,10 @@ parity:
 	.venv-parity/bin/python tools/parity.py
 	.venv-parity/bin/python tools/parity.py --video ../shared/data/real/dance_pose_1.mp4 \
 		--out tests/data/dance_pose_1_mediapipe_video.json
+	for clip in portrait landscape mirrored half_rate upscaled_2x; do \
+	  .venv-parity/bin/python tools/parity.py --video ../shared/data/real/dance_pose_1.mp4 \
+	    --clip $$clip --out tests/data/dance_pose_1_$${clip}_mediapipe_video.json || exit 1; \
+	done
 
 ## install: dipd in its own virtualenv under $(PREFIX), the unit, and /etc/dipd/dipd.yaml
 ## (the config only when none is there: tuned gains are never overwritten)

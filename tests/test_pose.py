@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib.util
 import json
 import logging
 import math
 import shutil
+import sys
 from pathlib import Path
 
 import cv2
@@ -34,6 +36,22 @@ DATA = Path(__file__).resolve().parent / "data"
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 DANCE = REAL / "dance_pose_1.mp4"
 DANCE_REFERENCE = DATA / "dance_pose_1_mediapipe_video.json"
+# The dance goal (15 px all, 8 px arm at 576 px) as fractions of any frame's longer side.
+CLIP_TOLERANCE = 0.026
+CLIP_ARM_TOLERANCE = 0.014
+
+
+def _clips_tool():
+    path = Path(__file__).resolve().parents[1] / "tools" / "clips.py"
+    spec = importlib.util.spec_from_file_location("clips", path)
+    assert spec and spec.loader
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["clips"] = mod  # dataclasses looks the module up by name
+    spec.loader.exec_module(mod)
+    return mod
+
+
+clips = _clips_tool()
 
 
 def read_video(path: Path) -> list[np.ndarray]:
@@ -169,22 +187,63 @@ def dance() -> tuple[list[np.ndarray], dict]:
     ref = json.loads(DANCE_REFERENCE.read_text())
     assert len(frames) == len(ref["frames"]) == 120, (len(frames), len(ref["frames"]))
     assert frames[0].shape[:2] == (ref["height"], ref["width"])
-    pixels = hashlib.sha256()
-    for f in frames:
-        pixels.update(cv2.cvtColor(f, cv2.COLOR_BGR2RGB).tobytes())
-    assert pixels.hexdigest() == ref["decoded_pixels_sha256"], (
+    assert rgb_sha256(frames) == ref["decoded_pixels_sha256"], (
         f"OpenCV {cv2.__version__} decodes {DANCE.name} to other pixels than the reference's "
         f"{ref['decoder']}: the comparison would not be like for like"
     )
     return frames, ref
 
 
-def run_video(bp: BlazePose, frames: list[np.ndarray]) -> list:
+def run_video(bp: BlazePose, frames: list[np.ndarray], interval_s: float = 1 / 30.0) -> list:
     bp.reset()
     try:
-        return [bp.process(f, i / 30.0) for i, f in enumerate(frames)]
+        return [bp.process(f, i * interval_s) for i, f in enumerate(frames)]
     finally:
         bp.reset()
+
+
+def rgb_sha256(frames: list[np.ndarray]) -> str:
+    pixels = hashlib.sha256()
+    for f in frames:
+        pixels.update(cv2.cvtColor(f, cv2.COLOR_BGR2RGB).tobytes())
+    return pixels.hexdigest()
+
+
+# Measured: on these two clips 2–3 frames of fast hand motion miss (mirrored: frames 86, 87,
+# 119, wrist 16 px at 576; upscaled: frames 118, 119, 30 px at 1152).  dipd's tracked ROI is
+# up to 0.7 % larger than MediaPipe's there (its pose_rect stream), and the hands' heatmap
+# peaks sit near the 0.5 refinement threshold, so one side refines and the other does not.
+KNOWN_CLIP_MISSES = {"mirrored", "upscaled_2x"}
+
+
+@pytest.mark.parametrize("name", [
+    pytest.param(n, marks=pytest.mark.xfail(
+        strict=True, reason="hand landmarks on 2–3 fast frames (KNOWN_CLIP_MISSES)"))
+    if n in KNOWN_CLIP_MISSES else n
+    for n in clips.CLIPS
+])
+def test_video_mode_matches_mediapipe_on_every_clip(blazepose, dance, name: str) -> None:
+    """Portrait, landscape, mirrored, half-rate and 2× clips of the dance video, every frame,
+    against MediaPipe 0.10.14's video mode on the same pixels at the same timestamps."""
+    source, _ = dance
+    clip = clips.CLIPS[name]
+    frames = clip.frames(source)
+    ref = json.loads((DATA / clips.reference_name(DANCE.stem, name)).read_text())
+    assert ref["clip"] == name and len(frames) == len(ref["frames"])
+    assert frames[0].shape[:2] == (ref["height"], ref["width"])
+    assert rgb_sha256(frames) == ref["decoded_pixels_sha256"], "not the reference's pixels"
+    side = max(ref["width"], ref["height"])
+    poses = run_video(blazepose, frames, ref["frame_interval_us"] * 1e-6)
+    worst = np.zeros((len(frames), 2))
+    for i, (pose, expected) in enumerate(zip(poses, ref["frames"], strict=True)):
+        assert (pose is None) == (expected is None), i
+        if pose is None:
+            continue
+        err = np.linalg.norm(pose.xy - np.array(expected)[:, :2], axis=1) / side
+        worst[i] = err.max(), err[ARM].max()
+    bad = np.nonzero((worst[:, 0] >= CLIP_TOLERANCE) | (worst[:, 1] >= CLIP_ARM_TOLERANCE))[0]
+    assert bad.size == 0, {int(i): (worst[i] * side).round(1).tolist() for i in bad[:10]}
+    assert worst.max() > 0.0  # really compared
 
 
 def test_video_mode_matches_mediapipe_video_mode_on_a_real_video(blazepose, dance) -> None:

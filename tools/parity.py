@@ -28,6 +28,7 @@ from typing import Any
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_IMAGE = REPO_ROOT / "tests" / "data" / "astronaut.png"
 DEFAULT_OUT = REPO_ROOT / "tests" / "data" / "astronaut_mediapipe.json"
+SOLUTION_INTERVAL_US = 33333  # what mp.solutions steps its clock by per frame (30 fps)
 
 # The configuration dipd mirrors: single image, full (complexity 1) model.
 STATIC_SETTINGS: dict[str, Any] = {
@@ -101,6 +102,8 @@ Running it (from the repository root):
   /work/venvs/parity/bin/python tools/parity.py --debug-out /tmp/astronaut_debug.json
   /work/venvs/parity/bin/python tools/parity.py --video ../shared/data/real/dance_pose_1.mp4 \\
       --out tests/data/dance_pose_1_mediapipe_video.json
+  /work/venvs/parity/bin/python tools/parity.py --video ../shared/data/real/dance_pose_1.mp4 \\
+      --clip portrait --out tests/data/dance_pose_1_portrait_mediapipe_video.json
 
 Defaults: --image {DEFAULT_IMAGE.relative_to(REPO_ROOT)}  \
 --out {DEFAULT_OUT.relative_to(REPO_ROOT)}
@@ -153,7 +156,19 @@ def has_presence(landmarks: Any) -> bool:
     return all(lm.HasField("presence") for lm in landmarks.landmark)
 
 
-def run_pose(settings: dict[str, Any], frames: Sequence[Any]) -> tuple[list[Any], list[Any]]:
+def _step_clock(pose: Any, interval_us: int) -> None:
+    """Make the next ``process`` call land ``interval_us`` after the last one.
+
+    The solution API stamps frame n at n·33333 µs (it adds 33333 before each packet), a 30 fps
+    camera; a clip at another rate moves its private clock on by the difference first.
+    """
+    if interval_us != SOLUTION_INTERVAL_US:
+        pose._simulated_timestamp += interval_us - SOLUTION_INTERVAL_US
+
+
+def run_pose(
+    settings: dict[str, Any], frames: Sequence[Any], interval_us: int = 33333
+) -> tuple[list[Any], list[Any]]:
     """Run mp.solutions.pose.Pose over frames; return per-frame results.
 
     Returns (public, raw): ``public`` is what ``Pose.process`` returns;
@@ -170,9 +185,11 @@ def run_pose(settings: dict[str, Any], frames: Sequence[Any]) -> tuple[list[Any]
     raw: list[Any] = []
     with pose_mod.Pose(**settings) as pose:
         for rgb in frames:
+            _step_clock(pose, interval_us)
             public.append(pose.process(rgb))
     with pose_mod.Pose(**settings) as pose:
         for rgb in frames:
+            _step_clock(pose, interval_us)
             raw.append(SolutionBase.process(pose, {"image": rgb}))
     return public, raw
 
@@ -296,18 +313,27 @@ def load_video_rgb(path: Path) -> list[Any]:
     return frames
 
 
-def video_reference(video: Path) -> dict[str, Any]:
+def video_reference(video: Path, clip_name: str | None = None) -> dict[str, Any]:
     """MediaPipe's video-mode (tracking) landmarks on every frame of a real video.
 
     The frames go in at the 30 fps timestamps the solution API gives them (33333 µs apart,
-    from 0), so the One-Euro filters see the same time steps a 30 fps camera would.
+    from 0), so the One-Euro filters see the same time steps a 30 fps camera would.  With
+    ``clip_name`` the frames are first made into that clip of ``tools/clips.py`` (padded,
+    mirrored, at another rate, upscaled), at the clip's own frame interval.
     """
     import cv2
     import mediapipe as mp
 
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from clips import CLIPS, SOURCE_INTERVAL_US
+
     frames = load_video_rgb(video)
+    interval_us = SOURCE_INTERVAL_US
+    if clip_name is not None:
+        clip = CLIPS[clip_name]
+        frames, interval_us = clip.frames(frames), clip.interval_us
     height, width = int(frames[0].shape[0]), int(frames[0].shape[1])
-    public, raw = run_pose(VIDEO_SETTINGS, frames)
+    public, raw = run_pose(VIDEO_SETTINGS, frames, interval_us)
     pixels = hashlib.sha256()
     rows: list[list[list[float]] | None] = []
     presence = False
@@ -331,12 +357,13 @@ def video_reference(video: Path) -> dict[str, Any]:
             "the next frame's ROI are smoothed (pose_landmark_filtering)"
         ),
         "video": video.name,
+        "clip": clip_name,
         "video_sha256": sha256_bytes(video.read_bytes()),
         "decoded_pixels_sha256": pixels.hexdigest(),
         "decoder": "OpenCV " + cv2.__version__,
         "width": width,
         "height": height,
-        "frame_interval_us": 33333,
+        "frame_interval_us": interval_us,
         "names": [lm.name for lm in sorted(mp.solutions.pose.PoseLandmark)],
         "landmark_fields": ["x_px", "y_px", "z", "visibility"] + (["presence"] if presence else []),
         "frames": rows,
@@ -491,6 +518,13 @@ def write(path: Path, doc: Any) -> None:
     print(f"parity: wrote {path}", file=sys.stderr)
 
 
+def _clip_names() -> list[str]:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from clips import CLIPS
+
+    return list(CLIPS)
+
+
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     """Command line; see HELP_EPILOG for the why and the venv setup."""
     parser = argparse.ArgumentParser(
@@ -538,6 +572,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "write the per-frame landmarks to --out (one)",
     )
     parser.add_argument(
+        "--clip",
+        choices=sorted(_clip_names()),
+        help="with --video: make the frames into this clip of tools/clips.py first (padded to "
+        "portrait or landscape, mirrored, half the frame rate, upscaled 2×)",
+    )
+    parser.add_argument(
         "--debug-out",
         type=Path,
         metavar="PATH",
@@ -545,6 +585,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "(single) image to PATH; for debugging only, do not commit",
     )
     args = parser.parse_args(argv)
+    if args.clip and not args.video:
+        parser.error("--clip needs --video")
     if args.video:
         if args.image or args.out_dir or not args.out or len(args.out) != 1 or args.debug_out:
             parser.error("--video takes exactly one --out (and no --image/--debug-out)")
@@ -571,7 +613,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: one reference JSON per image (plus an optional debug dump)."""
     args = parse_args(argv)
     if args.video:
-        write(args.out[0], video_reference(args.video))
+        write(args.out[0], video_reference(args.video, args.clip))
         return 0
     for image, out in zip(args.image, args.out, strict=True):
         write(out, reference(image, args.video_frames))
