@@ -210,9 +210,13 @@ def rgb_sha256(frames: list[np.ndarray]) -> str:
 
 
 # Measured: on these two clips 2–3 frames of fast hand motion miss (mirrored: frames 86, 87,
-# 119, wrist 16 px at 576; upscaled: frames 118, 119, 30 px at 1152).  dipd's tracked ROI is
-# up to 0.7 % larger than MediaPipe's there (its pose_rect stream), and the hands' heatmap
-# peaks sit near the 0.5 refinement threshold, so one side refines and the other does not.
+# 119, wrist 16 px at 576; upscaled: frames 118, 119, 30 px at 1152).  Traced with MediaPipe's
+# internal streams: its ROI arithmetic and One-Euro filters agree with dipd's exactly, and on
+# MediaPipe's own ROI dipd's raw landmarks agree to 0.03 px (mean); but the heatmap refinement
+# of the same landmarks differs by up to 0.4 px of the 256 input (TFLite/XNNPACK against
+# onnxruntime heatmaps), the tracked ROI drifts by up to 0.7 % through the feedback, and on
+# these frames the hands' heatmap peaks sit near the 0.5 refinement threshold, so one side
+# moves a wrist or finger by 10–20 px and the other does not.
 KNOWN_CLIP_MISSES = {"mirrored", "upscaled_2x"}
 
 
