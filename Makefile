@@ -7,7 +7,7 @@ PY     := $(VENV)/bin/python
 DIPD   := $(VENV)/bin/dipd
 STAMP  := $(VENV)/.dipd-installed
 
-.PHONY: run test hil lint bench replay venv models parity clean install uninstall check-prefix \
+.PHONY: run test hil lint bench replay venv models models-int8 parity clean install uninstall check-prefix \
 	check-install-python
 
 # Install locations (`sudo make install`; DESTDIR stages into a temporary root).
@@ -57,6 +57,12 @@ models:
 	$(PYTHON) -m venv .venv-export
 	.venv-export/bin/pip install --quiet -r tools/requirements-export.txt
 	.venv-export/bin/python tools/export_models.py
+	$(MAKE) models-int8
+
+## models-int8: models/pose_landmark_full.int8.onnx (pose.runtime.precision: int8) from the fp32
+## model, calibrated on the real frames in ../shared/data/real/ (tools/quantize_models.py)
+models-int8: $(STAMP)
+	$(PY) tools/quantize_models.py
 
 ## parity: recompute the MediaPipe reference landmarks used by the tests (dev only)
 parity:

@@ -28,6 +28,7 @@ pose:                         # BlazePose (MediaPipe Pose, full model) on onnxru
     intra_op_threads: 2       # threads inside one operator (0 = onnxruntime decides)
     inter_op_threads: 1
     verify_hashes: true       # check each model's sha256 against models/NOTICE at load
+    precision: fp32           # landmark model: fp32 or int8 (<name>.int8.onnx; docs/eval.md)
     tensorrt:                 # TensorrtExecutionProvider options, onnxruntime's names
       device_id: 0            #   (docs/jetson.md); used only when it is in providers
       trt_fp16_enable: false  # fp16 layers: faster on a Jetson (check with dipd eval)

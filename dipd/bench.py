@@ -34,12 +34,35 @@ import numpy as np
 from dipd.config import Config
 from dipd.errors import InputError
 from dipd.perception.dip import DipPipeline, aoi_from_config
+from dipd.perception.models import model_file, resolve_models_dir
 from dipd.perception.pose import BlazePose
 from dipd.sources.files import BadFrame, FileSource
 
-TARGET_VIDEO_RATIO = 0.85
-TARGET_DIP_FPS = 30.0
+TARGET_VIDEO_RATIO = 0.9
+TARGET_DIP_FPS = 50.0
 MAX_FRAMES = 120
+# The vector extensions that decide how fast the networks run (and so the ratio to MediaPipe,
+# whose XNNPACK uses them differently): x86 flags, then aarch64 features.
+VECTOR_FLAGS = ("avx2", "fma", "avx512f", "avx512_vnni", "avx_vnni", "amx_int8", "asimd",
+                "asimddp", "sve")
+
+
+def cpu_description(cpuinfo: str | None = None) -> dict[str, Any]:
+    """The CPU's model name and vector extensions, from /proc/cpuinfo where there is one."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
+        except OSError:
+            cpuinfo = ""
+    fields: dict[str, str] = {}
+    for line in cpuinfo.splitlines():
+        key, sep, value = line.partition(":")
+        if sep and key.strip() not in fields:
+            fields[key.strip()] = value.strip()
+    flags = set((fields.get("flags") or fields.get("Features") or "").split())
+    model = fields.get("model name") or fields.get("Model") or fields.get("Hardware")
+    return {"model": model or platform.processor() or platform.machine(),
+            "vector": [f for f in VECTOR_FLAGS if f in flags]}
 
 
 def fit_to_size(image: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -68,6 +91,17 @@ def load_frames(path: Path, size: tuple[int, int]) -> list[np.ndarray]:
     if not frames:
         raise InputError(f"{path}: no readable frame to benchmark on")
     return frames
+
+
+def _int8_pose(cfg: Config) -> BlazePose | None:
+    """A second pipeline on the int8 landmark model, when the config runs fp32 and it exists."""
+    if cfg.pose.runtime.precision != "fp32":
+        return None
+    models = resolve_models_dir(cfg.pose.models_dir)
+    if not (models / model_file(cfg.pose.landmark_model, "int8")).is_file():
+        return None
+    runtime = replace(cfg.pose.runtime, precision="int8")
+    return BlazePose(replace(cfg.pose, runtime=runtime))
 
 
 def _stats(ms: list[float]) -> dict[str, float]:
@@ -149,20 +183,30 @@ def run_bench(
         "dip_step_sift": dip_step_sift,
         "dip_step_full_aoi": dip_step_full_aoi,
     }
+    owner: dict[str, BlazePose] = {}  # the pose instance a variant drives, if not ``pose``
+    int8 = _int8_pose(cfg)
+    if int8 is not None:  # the int8 option beside the fp32 default, in the same rounds
+        lm8 = int8.landmarker
+        tensor8 = lm8.preprocess(frames[0], roi).copy()
+        variants["landmark_only_int8"] = lambda: lm8.model.run(tensor8)
+        variants["pose_video_int8"] = lambda: int8.process(next_frame(), counter["i"] / 30.0)
+        owner["pose_video_int8"] = int8
     timings: dict[str, list[float]] = {k: [] for k in variants}
     per_round = max(1, iterations // rounds)
     for name, fn in variants.items():  # warm every path (caches, allocator) before timing
-        pose.reset()
-        pose.static = name == "pose_detect_every_frame"
+        p = owner.get(name, pose)
+        p.reset()
+        p.static = name == "pose_detect_every_frame"
         for _ in range(warmup):
             fn()
     stage_ms: dict[str, list[float]] = {"pose": [], "aoi": [], "object": []}
     for _ in range(rounds):
         for name, fn in variants.items():
-            pose.reset()
-            pose.static = name == "pose_detect_every_frame"
-            if not pose.static:  # start the track outside the timed loop
-                pose.process(frames[counter["i"] % len(frames)], counter["i"] / 30.0)
+            p = owner.get(name, pose)
+            p.reset()
+            p.static = name == "pose_detect_every_frame"
+            if not p.static:  # start the track outside the timed loop
+                p.process(frames[counter["i"] % len(frames)], counter["i"] / 30.0)
             for _ in range(per_round):
                 t0 = time.perf_counter()
                 fn()
@@ -177,6 +221,7 @@ def run_bench(
     stats = {k: _stats(v) for k, v in timings.items()}
     stats.update({f"dip_{k}": _stats(v) for k, v in stage_ms.items() if v})
     lm_fps = stats["landmark_only"]["fps"]
+    precision = cfg.pose.runtime.precision
     report: dict[str, Any] = {
         "input": str(input_path),
         "frames": len(frames),
@@ -184,10 +229,13 @@ def run_bench(
         "machine": {
             "cpus": os.cpu_count(),
             "processor": platform.processor() or platform.machine(),
+            "cpu": cpu_description(),
+            "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
             "providers": lm_model.providers,
             "intra_op_threads": cfg.pose.runtime.intra_op_threads,
         },
         "object_method": cfg.objects.method,
+        "precision": precision,
         "landmark_only_fps": lm_fps,
         "pose_video_fps": stats["pose_video"]["fps"],
         "pose_detect_every_frame_fps": stats["pose_detect_every_frame"]["fps"],
@@ -203,6 +251,10 @@ def run_bench(
         },
         "stages": stats,
     }
+    if int8 is not None:
+        report["pose_video_int8_fps"] = stats["pose_video_int8"]["fps"]
+        report["pose_video_int8_over_fp32"] = round(
+            stats["pose_video_int8"]["fps"] / stats["pose_video"]["fps"], 3)
     report["targets_met"] = (
         report["pose_video_over_landmark_only"] >= TARGET_VIDEO_RATIO
         and min(report["dip_step_fps"], report["dip_step_full_aoi_fps"]) >= TARGET_DIP_FPS
@@ -211,19 +263,27 @@ def run_bench(
 
 
 def format_report(r: dict[str, Any]) -> str:
+    cpu = r["machine"]["cpu"]
+    load = ", ".join(f"{x:.1f}" for x in r["machine"]["load_average"] or []) or "unknown"
     lines = [
         f"dipd bench: {r['input']} ({r['frames']} frame(s) at {r['size'][0]}×{r['size'][1]}), "
         f"{r['machine']['cpus']} CPUs, {', '.join(r['machine']['providers'])}, "
         f"{r['machine']['intra_op_threads']} intra-op threads",
+        f"CPU: {cpu['model']} ({', '.join(cpu['vector']) or 'no vector extensions listed'}); "
+        f"load average at the end {load}",
         "",
         f"{'stage':<26}{'median ms':>10}{'p99 ms':>10}{'fps':>9}",
     ]
     for name, s in r["stages"].items():
         lines.append(f"{name:<26}{s['median_ms']:>10.2f}{s['p99_ms']:>10.2f}{s['fps']:>9.1f}")
     ratio = r["pose_video_over_landmark_only"]
+    lines += [""]
+    if "pose_video_int8_over_fp32" in r:
+        lines.append("pose video, int8 landmark model / fp32: "
+                     f"{r['pose_video_int8_over_fp32']:.2f} (pose.runtime.precision: int8)")
     lines += [
-        "",
-        f"pose video / landmark-only ceiling: {ratio:.2f} (target ≥ {TARGET_VIDEO_RATIO})",
+        f"pose video ({r['precision']}) / landmark-only ceiling: {ratio:.2f} "
+        f"(target ≥ {TARGET_VIDEO_RATIO})",
         f"DIP step (pose + AOI + {r['object_method']}): {r['dip_step_fps']:.1f} fps "
         f"(target ≥ {TARGET_DIP_FPS:.0f}; the paper: 4.7 fps for pose + AOI on an i7-6700)",
         f"DIP step with the whole triangle in frame: {r['dip_step_full_aoi_fps']:.1f} fps",

@@ -88,6 +88,12 @@ class RuntimeConfig:
     intra_op_threads: int = _f(2, "threads inside one operator (0 = onnxruntime's choice)", min=0)
     inter_op_threads: int = _f(1, "threads across operators", min=1)
     verify_hashes: bool = _f(True, "check each model's sha256 against models/NOTICE at load")
+    precision: Literal["fp32", "int8"] = _f(
+        "fp32",
+        "landmark network weights and activations: fp32 (MediaPipe's model) or int8 (its "
+        "<name>.int8.onnx beside it, built by make models-int8; docs/eval.md has its parity)",
+        choices=("fp32", "int8"),
+    )
     tensorrt: TensorrtOptions = field(
         default_factory=TensorrtOptions,
         metadata={"doc": "options for TensorrtExecutionProvider, when it is in providers"},

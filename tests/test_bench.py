@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from dipd.cli import main
+from dipd.perception.models import default_models_dir
 
 SAMPLE = Path(__file__).resolve().parent / "data" / "astronaut.png"
 KEYS = {"landmark_only_fps", "pose_video_fps", "pose_detect_every_frame_fps", "dip_step_fps",
@@ -20,7 +21,12 @@ def test_bench_json_has_every_figure(capsys) -> None:
     assert main(["bench", str(SAMPLE), "--json", "--iterations", "3"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert set(report) >= KEYS
-    assert set(report["stages"]) == STAGES
+    # The int8 option is timed beside fp32 only where `make models-int8` has built its file.
+    int8 = (default_models_dir() / "pose_landmark_full.int8.onnx").is_file()
+    assert set(report["stages"]) == STAGES | ({"landmark_only_int8", "pose_video_int8"}
+                                              if int8 else set())
+    assert ("pose_video_int8_over_fp32" in report) == int8
+    assert report["machine"]["cpu"]["model"] and report["precision"] == "fp32"
     for s in report["stages"].values():
         assert s["samples"] > 0 and 0 < s["median_ms"] <= s["p99_ms"]
     assert report["size"] == [640, 480]
@@ -29,7 +35,8 @@ def test_bench_json_has_every_figure(capsys) -> None:
 def test_bench_table(capsys) -> None:
     assert main(["bench", str(SAMPLE), "--iterations", "3", "--method", "canny"]) == 0
     out = capsys.readouterr().out
-    assert "pose video / landmark-only ceiling" in out and "canny" in out
+    assert "pose video (fp32) / landmark-only ceiling" in out and "canny" in out
+    assert "CPU: " in out and "load average" in out
 
 
 def test_bench_needs_a_person(tmp_path, capsys) -> None:
@@ -40,3 +47,15 @@ def test_bench_needs_a_person(tmp_path, capsys) -> None:
     cv2.imwrite(str(blank), np.zeros((48, 64, 3), np.uint8))
     assert main(["bench", str(blank), "--iterations", "10"]) == 1
     assert "no person detected" in capsys.readouterr().err
+
+
+def test_cpu_description_names_the_model_and_its_vector_extensions() -> None:
+    from dipd.bench import cpu_description
+
+    x86 = ("processor\t: 0\nmodel name\t: AMD EPYC 9R14\nflags\t\t: fpu sse2 avx2 fma "
+           "avx512f avx512_vnni\n\nprocessor\t: 1\nmodel name\t: other\n")
+    assert cpu_description(x86) == {"model": "AMD EPYC 9R14",
+                                    "vector": ["avx2", "fma", "avx512f", "avx512_vnni"]}
+    arm = "processor\t: 0\nFeatures\t: fp asimd asimddp\nModel\t: NVIDIA Jetson Orin\n"
+    assert cpu_description(arm) == {"model": "NVIDIA Jetson Orin", "vector": ["asimd", "asimddp"]}
+    assert cpu_description("")["vector"] == []

@@ -81,6 +81,7 @@ def test_all_errors_reported_at_once_with_line_and_key() -> None:
         ("pose:\n  runtime:\n    intra_op_threads: 1.5\n", "integer"),
         ("pose:\n  runtime:\n    providers: [CUDA]\n", "ExecutionProvider"),
         ("pose:\n  runtime:\n    providers: []\n", "at least one"),
+        ("pose:\n  runtime:\n    precision: fp16\n", "int8"),
         ("objects:\n  canny_blur: 4\n", "odd"),
         ("dip:\n  arm: right\n  arm: left\n", "given twice"),
         ("dip: {arm: [right\n", "not valid YAML"),

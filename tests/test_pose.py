@@ -347,3 +347,21 @@ def test_unavailable_providers_fall_back_to_cpu(caplog: pytest.LogCaptureFixture
     assert choose_providers(["CUDAExecutionProvider", "CPUExecutionProvider"],
                             ["CUDAExecutionProvider", "CPUExecutionProvider"]) == [
         "CUDAExecutionProvider", "CPUExecutionProvider"]
+
+
+def test_int8_precision_needs_its_model_file(tmp_path: Path) -> None:
+    models = _copy_models(tmp_path)
+    (models / "pose_landmark_full.int8.onnx").unlink(missing_ok=True)
+    runtime = dataclasses.replace(RuntimeConfig(), precision="int8")
+    cfg = dataclasses.replace(Config().pose, models_dir=str(models), runtime=runtime)
+    with pytest.raises(ModelError, match=r"pose_landmark_full\.int8\.onnx: model file not found "
+                       r"\(pose\.runtime\.precision: int8; build it with make models-int8\)"):
+        BlazePose(cfg, warm_up=False)
+
+
+def test_model_file_names_the_precision() -> None:
+    from dipd.perception.models import model_file
+
+    assert model_file("pose_landmark_full.onnx", "fp32") == "pose_landmark_full.onnx"
+    assert model_file("pose_landmark_full.onnx", "int8") == "pose_landmark_full.int8.onnx"
+    assert model_file("mine", "int8") == "mine.int8.onnx"

@@ -9,8 +9,11 @@ frames, alternately, to
 * dipd's :class:`~dipd.perception.pose.BlazePose` in video mode,
 * dipd's whole DIP step (pose + area of interest + SIFT), with its own pose instance,
 
-so a noisy machine slows all three alike, and reports fps for each, dipd/MediaPipe, the DIP
-step against 6 × 4.714 fps, and how far dipd's landmarks are from MediaPipe's.
+so a noisy machine slows all three alike, and reports fps for each, dipd/MediaPipe (target
+≥ 2×), the DIP step (target ≥ 50 fps; the paper's 4.714 fps beside it), the CPU and its vector
+extensions (the ratio depends on them: MediaPipe's XNNPACK gains more from AVX-512 and VNNI
+than onnxruntime does), and how far dipd's landmarks are from MediaPipe's.
+``--precision int8`` runs dipd's int8 landmark model (``pose.runtime.precision``).
 
 mediapipe needs numpy < 2, so this runs in its own virtualenv, never dipd's
 (tools/requirements-compare.txt: mediapipe's pinned set plus the part of dipd's own
@@ -49,7 +52,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 PAPER_FPS = 4.714
-TARGET_DIP_FACTOR = 6.0
+TARGET_POSE_RATIO = 2.0
 SIZE = (640, 480)
 
 
@@ -90,17 +93,23 @@ def mp_landmarks(result: Any, width: int, height: int) -> np.ndarray | None:
                      for p in result.pose_landmarks.landmark], dtype=np.float64)
 
 
-def run(frames: list[np.ndarray], rounds: int, warmup: int) -> dict[str, Any]:
+def run(frames: list[np.ndarray], rounds: int, warmup: int, precision: str = "fp32"
+        ) -> dict[str, Any]:
     import warnings
 
     warnings.filterwarnings("ignore", message="SymbolDatabase.GetPrototype")
+    from dataclasses import replace
+
     import mediapipe as mp
 
+    from dipd.bench import TARGET_DIP_FPS, cpu_description
     from dipd.config import Config
     from dipd.perception.dip import DipPipeline
     from dipd.perception.pose import BlazePose
 
     cfg = Config()
+    cfg = replace(cfg, pose=replace(cfg.pose, runtime=replace(cfg.pose.runtime,
+                                                              precision=precision)))
     mp_pose = mp.solutions.pose.Pose(static_image_mode=False, model_complexity=1,
                                      smooth_landmarks=True, enable_segmentation=False,
                                      min_detection_confidence=0.5, min_tracking_confidence=0.5)
@@ -169,7 +178,10 @@ def run(frames: list[np.ndarray], rounds: int, warmup: int) -> dict[str, Any]:
     return {
         "frames": len(frames), "rounds": rounds, "size": list(SIZE),
         "machine": {"cpus": os.cpu_count(), "processor": platform.processor()
-                    or platform.machine(), "python": platform.python_version()},
+                    or platform.machine(), "python": platform.python_version(),
+                    "cpu": cpu_description(),
+                    "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None},
+        "precision": precision,
         "versions": {"mediapipe": mp.__version__, "numpy": np.__version__,
                      "opencv": cv2.__version__},
         "dipd_threads": cfg.pose.runtime.intra_op_threads,
@@ -180,17 +192,22 @@ def run(frames: list[np.ndarray], rounds: int, warmup: int) -> dict[str, Any]:
         "agreement_all_33": dist(dist_all),
         "agreement_elbows_wrists": dist(dist_arm),
         "agreement_visible": dist(dist_vis),
-        "targets_met": {"dipd_pose_at_least_mediapipe": ratio >= 1.0,
-                        "dip_step_at_least_6x_paper": dip_factor >= TARGET_DIP_FACTOR},
+        "targets_met": {"dipd_pose_at_least_2x_mediapipe": ratio >= TARGET_POSE_RATIO,
+                        "dip_step_at_least_50_fps": s["dipd_dip_step"]["fps"] >= TARGET_DIP_FPS},
     }
 
 
 def format_report(r: dict[str, Any]) -> str:
     s = r["stages"]
+    cpu = r["machine"]["cpu"]
+    load = ", ".join(f"{x:.1f}" for x in r["machine"]["load_average"] or []) or "unknown"
     lines = [
         f"compare_mediapipe: {r['frames']} frames × {r['rounds']} rounds at "
         f"{r['size'][0]}×{r['size'][1]}, {r['machine']['cpus']} CPUs, mediapipe "
-        f"{r['versions']['mediapipe']}, dipd {r['dipd_threads']} intra-op threads",
+        f"{r['versions']['mediapipe']}, dipd {r['dipd_threads']} intra-op threads, "
+        f"{r['precision']} landmark model",
+        f"CPU: {cpu['model']} ({', '.join(cpu['vector']) or 'no vector extensions listed'}); "
+        f"load average at the end {load}",
         "",
         f"{'':<34}{'median ms':>10}{'p90 ms':>9}{'fps':>8}",
     ]
@@ -203,10 +220,11 @@ def format_report(r: dict[str, Any]) -> str:
     t = r["targets_met"]
     lines += [
         "",
-        f"dipd pose / MediaPipe: {r['dipd_pose_over_mediapipe']:.2f}× (target ≥ 1: "
-        f"{'met' if t['dipd_pose_at_least_mediapipe'] else 'NOT met'})",
-        f"DIP step / paper's {PAPER_FPS} fps: {r['dip_step_over_paper']:.1f}× (target ≥ "
-        f"{TARGET_DIP_FACTOR:g}: {'met' if t['dip_step_at_least_6x_paper'] else 'NOT met'})",
+        f"dipd pose / MediaPipe: {r['dipd_pose_over_mediapipe']:.2f}× (target ≥ "
+        f"{TARGET_POSE_RATIO:g}: {'met' if t['dipd_pose_at_least_2x_mediapipe'] else 'NOT met'})",
+        f"DIP step: {s['dipd_dip_step']['fps']:.1f} fps (target ≥ 50: "
+        f"{'met' if t['dip_step_at_least_50_fps'] else 'NOT met'}), "
+        f"{r['dip_step_over_paper']:.1f}× the paper's {PAPER_FPS} fps",
         f"pose found: MediaPipe {r['pose_found']['mediapipe']}, dipd {r['pose_found']['dipd']}, "
         f"both {r['pose_found']['both']}",
     ]
@@ -234,6 +252,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="jittered frames per image (default 60)")
     p.add_argument("--rounds", type=int, default=5, help="passes over the frames (default 5)")
     p.add_argument("--warmup", type=int, default=10, help="untimed calls first (default 10)")
+    p.add_argument("--precision", choices=("fp32", "int8"), default="fp32",
+                   help="dipd's landmark model (pose.runtime.precision; default fp32)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
     try:
@@ -248,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"compare_mediapipe: dipd needs the module {e.name!r}, missing here: "
               "pip install -r tools/requirements-compare.txt (see --help)", file=sys.stderr)
         return 1
-    report = run(frames, args.rounds, args.warmup)
+    report = run(frames, args.rounds, args.warmup, args.precision)
     print(json.dumps(report, indent=2) if args.json else format_report(report))
     return 0
 

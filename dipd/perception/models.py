@@ -55,6 +55,14 @@ def resolve_models_dir(configured: str) -> Path:
     return Path(configured).expanduser() if configured else default_models_dir()
 
 
+def model_file(name: str, precision: str) -> str:
+    """The file of model ``name`` at ``precision``: int8 lives beside it as ``<stem>.int8.onnx``."""
+    if precision == "fp32":
+        return name
+    stem = name[: -len(".onnx")] if name.endswith(".onnx") else name
+    return f"{stem}.{precision}.onnx"
+
+
 def read_notice_hashes(notice: Path) -> dict[str, str]:
     """``{file name: sha256}`` from the NOTICE lines ``sha256 <hex>  <name>.onnx``."""
     try:

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from dipd.config import PoseConfig
+from dipd.errors import ModelError
 from dipd.perception.blazepose import (
     DETECTOR_OUTPUTS,
     LANDMARK_OUTPUTS,
@@ -37,7 +38,7 @@ from dipd.perception.blazepose import (
     roi_from_keypoints,
 )
 from dipd.perception.filters import LowPassFilter, OneEuroFilter
-from dipd.perception.models import OnnxModel, resolve_models_dir
+from dipd.perception.models import OnnxModel, model_file, resolve_models_dir
 
 log = logging.getLogger(__name__)
 
@@ -86,7 +87,14 @@ class BlazePose:
         models_dir = resolve_models_dir(cfg.models_dir)
         notice = models_dir / "NOTICE"
         det = OnnxModel(models_dir / cfg.detector_model, cfg.runtime, notice, keep=DETECTOR_OUTPUTS)
-        lmk = OnnxModel(models_dir / cfg.landmark_model, cfg.runtime, notice, keep=LANDMARK_OUTPUTS)
+        lmk_file = models_dir / model_file(cfg.landmark_model, cfg.runtime.precision)
+        if cfg.runtime.precision != "fp32" and not lmk_file.is_file():
+            raise ModelError(f"{lmk_file}: model file not found (pose.runtime.precision: "
+                             f"{cfg.runtime.precision}; build it with make models-int8)")
+        if cfg.runtime.precision == "int8":
+            log.warning("%s: int8 landmark model; its measured parity with MediaPipe fails "
+                        "(docs/eval.md, int8): for experiments, not for the water", lmk_file.name)
+        lmk = OnnxModel(lmk_file, cfg.runtime, notice, keep=LANDMARK_OUTPUTS)
         self.detector = PoseDetector(det, cfg.min_detection_confidence)
         self.landmarker = LandmarkModel(lmk)
         self.cfg = cfg
