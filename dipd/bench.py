@@ -4,6 +4,8 @@ All variants run in one process, interleaved in short rounds, so that a noisy sh
 slows them alike and their *ratios* stay meaningful:
 
 * ``landmark_only``: the landmark network on a ready tensor: the ceiling for pose;
+* ``landmark_full_graph``: the same file uncut (with its segmentation and world-landmark
+  heads), so the saving of the cut at load is a ratio from one run;
 * ``landmark_preprocess`` / ``landmark_decode``, ``detector_preprocess`` / ``detector_decode``:
   the work around each network (the ROI warp into its input tensor; decoding, heatmap
   refinement, NMS), so that what pose video costs beyond the ceiling is accounted for;
@@ -140,6 +142,8 @@ def run_bench(
     lm = pose.landmarker
     lm_tensor = lm.preprocess(frames[0], roi).copy()  # preprocess reuses its buffer
     lm_out = lm.model.run(lm_tensor)
+    full_graph = lm.model.uncut()  # what the session ran before it was cut to dipd's outputs
+    full_graph.warm_up()
     det_tensor, det_roi = det.preprocess(frames[0])
     det_tensor = det_tensor.copy()
     det_out = det.model.run(det_tensor)
@@ -172,6 +176,7 @@ def run_bench(
 
     variants: dict[str, Callable[[], None]] = {
         "landmark_only": lambda: lm_model.run(lm_tensor),
+        "landmark_full_graph": lambda: full_graph.run(lm_tensor),
         "landmark_preprocess": lambda: lm.preprocess(next_frame(), roi),
         "landmark_decode": lambda: lm.decode(lm_out, roi),
         "detector_only": lambda: det.model.run(det_tensor),
@@ -245,6 +250,7 @@ def run_bench(
         "dip_step_over_sift": round(stats["dip_step"]["fps"] / stats["dip_step_sift"]["fps"], 3),
         "dip_step_over_landmark_only": round(stats["dip_step"]["fps"] / lm_fps, 3),
         "pose_video_over_landmark_only": round(stats["pose_video"]["fps"] / lm_fps, 3),
+        "landmark_cut_speedup": round(lm_fps / stats["landmark_full_graph"]["fps"], 3),
         "targets": {
             "pose_video_over_landmark_only": TARGET_VIDEO_RATIO,
             "dip_step_fps": TARGET_DIP_FPS,
@@ -277,7 +283,8 @@ def format_report(r: dict[str, Any]) -> str:
     for name, s in r["stages"].items():
         lines.append(f"{name:<26}{s['median_ms']:>10.2f}{s['p99_ms']:>10.2f}{s['fps']:>9.1f}")
     ratio = r["pose_video_over_landmark_only"]
-    lines += [""]
+    lines += ["", f"landmark model cut to dipd's outputs / the whole graph: "
+              f"{r['landmark_cut_speedup']:.2f}× faster"]
     if "pose_video_int8_over_fp32" in r:
         lines.append("pose video, int8 landmark model / fp32: "
                      f"{r['pose_video_int8_over_fp32']:.2f} (pose.runtime.precision: int8)")

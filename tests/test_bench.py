@@ -11,8 +11,10 @@ from dipd.perception.models import default_models_dir
 SAMPLE = Path(__file__).resolve().parent / "data" / "astronaut.png"
 KEYS = {"landmark_only_fps", "pose_video_fps", "pose_detect_every_frame_fps", "dip_step_fps",
         "dip_step_full_aoi_fps", "pose_video_over_landmark_only", "targets_met", "stages",
-        "dip_step_sift_fps", "dip_step_over_sift", "dip_step_over_landmark_only"}
-STAGES = {"landmark_only", "landmark_preprocess", "landmark_decode", "detector_only",
+        "dip_step_sift_fps", "dip_step_over_sift", "dip_step_over_landmark_only",
+        "landmark_cut_speedup"}
+STAGES = {"landmark_only", "landmark_full_graph", "landmark_preprocess", "landmark_decode",
+          "detector_only",
           "detector_preprocess", "detector_decode", "pose_video", "pose_detect_every_frame",
           "dip_step", "dip_step_sift", "dip_step_full_aoi", "dip_pose", "dip_aoi", "dip_object"}
 
