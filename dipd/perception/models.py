@@ -250,8 +250,10 @@ class OnnxModel:
         self.input_shape = tuple(d if isinstance(d, int) else 1 for d in inp.shape)
         self.outputs = [(o.name, tuple(o.shape)) for o in self.session.get_outputs()]
         cut = ""
-        if self.nodes:
+        if self.nodes and self.nodes[1] < self.nodes[0]:
             cut = f" (cut to {len(self.outputs)} outputs, {self.nodes[1]} of {self.nodes[0]} nodes)"
+        elif self.nodes:
+            cut = f" (all {len(self.outputs)} outputs read)"
         log.info("loaded %s on %s%s", path.name, ", ".join(self.providers), cut)
 
     def output_index(
