@@ -42,6 +42,7 @@ import cv2
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # dipd from this checkout
 REAL = REPO.parent / "shared" / "data" / "real"
 VIDEO = "dance_pose_1.mp4"
 PHOTOS = ("frisbee.jpg", "tennis_in_crowd.jpg", "ski.jpg", "diver_arms_out.jpg")
@@ -52,14 +53,14 @@ END = "end of int8 models"
 
 
 def read_video(path: Path) -> list[np.ndarray]:
-    cap = cv2.VideoCapture(str(path))
-    frames = []
-    while True:
-        ok, frame = cap.read()
-        if not ok:
-            break
-        frames.append(frame)
-    cap.release()
+    """Every decodable frame of the video, through dipd's own file source."""
+    from dipd.errors import InputError
+    from dipd.sources.files import BadFrame, FileSource
+
+    try:
+        frames = [f.image for f in FileSource(path) if not isinstance(f, BadFrame)]
+    except InputError as exc:
+        raise SystemExit(f"quantize: {exc}") from None
     if not frames:
         raise SystemExit(f"quantize: {path}: no frames (is ../shared/data/real/ beside the repo?)")
     return frames
@@ -67,7 +68,6 @@ def read_video(path: Path) -> list[np.ndarray]:
 
 def calibration_inputs(real: Path) -> list[np.ndarray]:
     """The landmark network's inputs, as dipd's fp32 pipeline makes them, on real frames."""
-    sys.path.insert(0, str(REPO))
     from dipd.config import Config
     from dipd.perception.pose import BlazePose
 
@@ -221,7 +221,6 @@ def main(argv: list[str] | None = None) -> int:
         quantize_static,
     )
 
-    sys.path.insert(0, str(REPO))
     from dipd.perception.blazepose import LANDMARK_OUTPUTS
     from dipd.perception.models import cut_to_outputs, verify_model
 
