@@ -114,14 +114,24 @@ def _refine_loop(xy: np.ndarray, hm: np.ndarray, kernel: int = 7, min_conf: floa
 
 
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), spread=st.floats(0.5, 12.0))
-def test_vectorised_heatmap_refinement_equals_mediapipes_loops(seed: int, spread: float) -> None:
+@given(seed=st.integers(0, 2**32 - 1), spread=st.floats(0.5, 12.0), kernel=st.sampled_from([7, 9]))
+def test_vectorised_heatmap_refinement_equals_mediapipes_loops(seed: int, spread: float,
+                                                               kernel: int) -> None:
     """Landmarks anywhere (inside, on the border, outside) on a random heatmap."""
     rng = np.random.default_rng(seed)
     hm = (rng.standard_normal((64, 64, 39)) * spread).astype(np.float32)
     xy = rng.uniform(-0.1, 1.1, (39, 2))
     xy[:4] = [[0.0, 0.0], [1.0 - 1e-9, 0.5], [0.5, 63.99 / 64], [-0.001, 0.5]]
-    np.testing.assert_allclose(refine_with_heatmap(xy, hm), _refine_loop(xy, hm), atol=1e-12)
+    np.testing.assert_allclose(refine_with_heatmap(xy, hm, kernel=kernel),
+                               _refine_loop(xy, hm, kernel=kernel), atol=1e-12)
+
+
+def test_refinement_window_is_nine_cells_as_mediapipe_runs_it() -> None:
+    """A confident cell 4 cells off the landmark's cell pulls it (a 7×7 window would not see it)."""
+    hm = np.full((64, 64, 1), -30.0, dtype=np.float32)
+    hm[20, 34, 0] = 10.0
+    out = refine_with_heatmap(np.array([[30.5 / 64, 20.5 / 64]]), hm)
+    np.testing.assert_allclose(out[0], [34 / 64, 20 / 64], atol=1e-6)
 
 
 @pytest.mark.parametrize(("scale", "offset"), [(1 / 255, 0.0), (2 / 255, -1.0)])

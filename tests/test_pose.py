@@ -209,23 +209,7 @@ def rgb_sha256(frames: list[np.ndarray]) -> str:
     return pixels.hexdigest()
 
 
-# Measured: on these two clips 2–3 frames of fast hand motion miss (mirrored: frames 86, 87,
-# 119, wrist 16 px at 576; upscaled: frames 118, 119, 30 px at 1152).  Traced with MediaPipe's
-# internal streams: its ROI arithmetic and One-Euro filters agree with dipd's exactly, and on
-# MediaPipe's own ROI dipd's raw landmarks agree to 0.03 px (mean); but the heatmap refinement
-# of the same landmarks differs by up to 0.4 px of the 256 input (TFLite/XNNPACK against
-# onnxruntime heatmaps), the tracked ROI drifts by up to 0.7 % through the feedback, and on
-# these frames the hands' heatmap peaks sit near the 0.5 refinement threshold, so one side
-# moves a wrist or finger by 10–20 px and the other does not.
-KNOWN_CLIP_MISSES = {"mirrored", "upscaled_2x"}
-
-
-@pytest.mark.parametrize("name", [
-    pytest.param(n, marks=pytest.mark.xfail(
-        strict=True, reason="hand landmarks on 2–3 fast frames (KNOWN_CLIP_MISSES)"))
-    if n in KNOWN_CLIP_MISSES else n
-    for n in clips.CLIPS
-])
+@pytest.mark.parametrize("name", list(clips.CLIPS))
 def test_video_mode_matches_mediapipe_on_every_clip(blazepose, dance, name: str) -> None:
     """Portrait, landscape, mirrored, half-rate and 2× clips of the dance video, every frame,
     against MediaPipe 0.10.14's video mode on the same pixels at the same timestamps."""

@@ -8,7 +8,7 @@ so that dipd's landmarks agree with MediaPipe's own to a few pixels:
 * ROI: centre = keypoint 0 (mid-hip), side = 2·|kp1 − kp0|·1.25, rotated so that kp0 → kp1
   points up;
 * landmark model: the rotated ROI cropped to 256×256 RGB in [0, 1] with replicated borders;
-  39 landmarks × (x, y, z, visibility logit, presence logit), refined by a 7×7 weighted mean
+  39 landmarks × (x, y, z, visibility logit, presence logit), refined by a 9×9 weighted mean
   over the sigmoid of their heatmaps.
 
 All coordinates leave this module in image pixels.
@@ -29,7 +29,11 @@ DETECTOR_SIZE = 224
 LANDMARK_SIZE = 256
 NUM_LANDMARKS = 39  # 33 body landmarks + 6 auxiliary: 33–34 give the next ROI, 35–38 unused
 ROI_SCALE = 1.25
-HEATMAP_KERNEL = 7
+# The refinement window.  MediaPipe 0.10.14's graph options say kernel_size 7, but its output
+# is a 9×9 window's: refining MediaPipe's own raw landmarks on dipd's heatmap (MediaPipe's ROI,
+# the mirrored dance clip, 40 frames) gives its refined ones to a median 0.02 px, at most
+# 0.23 px, with 9; 0.06 px and at most 11.8 px with 7 (the threshold flips on the hands).
+HEATMAP_KERNEL = 9
 HEATMAP_MIN_CONFIDENCE = 0.5
 NMS_IOU = 0.3
 
