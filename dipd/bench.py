@@ -119,15 +119,17 @@ def _stats(ms: list[float]) -> dict[str, float]:
 
 def run_bench(
     cfg: Config, input_path: Path, *, size: tuple[int, int] = (640, 480), iterations: int = 300,
-    rounds: int = 10, warmup: int = 10,
+    rounds: int = 10, warmup: int = 10, block: int = 10,
 ) -> dict[str, Any]:
     """Measure every variant; returns the JSON-ready report.
 
     The warm-up is at most a thirtieth of ``iterations`` (10 for the default 300) and there are
     no more rounds than iterations, so a short smoke run (``--iterations 3``) stays short.
+    Each round times at most ``block`` calls of a variant before the next variant's turn, so a
+    load that changes within seconds (a shared machine) weighs on every variant alike.
     """
     warmup = min(warmup, max(1, iterations // 30))
-    rounds = max(1, min(rounds, iterations))
+    rounds = max(1, min(max(rounds, iterations // block), iterations))
     frames = load_frames(input_path, size)
     pose = BlazePose(cfg.pose)
     pipe = DipPipeline(cfg, pose=pose)
