@@ -19,10 +19,10 @@ mediapipe needs numpy < 2, so this runs in its own virtualenv, never dipd's
 (tools/requirements-compare.txt: mediapipe's pinned set plus the part of dipd's own
 dependencies this tool imports: onnxruntime, pyyaml, tqdm, mcap)::
 
-    python3 -m venv /work/venvs/parity
-    /work/venvs/parity/bin/pip install -r tools/requirements-compare.txt
-    /work/venvs/parity/bin/python tools/compare_mediapipe.py
-    /work/venvs/parity/bin/python tools/compare_mediapipe.py \\
+    python3 -m venv .venv-parity
+    .venv-parity/bin/pip install -r tools/requirements-compare.txt
+    .venv-parity/bin/python tools/compare_mediapipe.py
+    .venv-parity/bin/python tools/compare_mediapipe.py \\
         --input ../shared/data/real/dance_pose_1.mp4 --rounds 1
 
 dipd is imported from this repository (no install needed). The default frames are

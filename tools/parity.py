@@ -8,7 +8,7 @@ MediaPipe's legacy ``mp.solutions.pose.Pose`` on one or more images and writes
 those numbers as JSON (by default ``tests/data/astronaut_mediapipe.json``).
 
 It needs ``mediapipe==0.10.14`` (numpy 1.x), which dipd itself must not depend
-on, so it runs from its own virtualenv outside the repository; see ``--help``.
+on, so it runs from its own virtualenv (``make parity``'s ``.venv-parity``); see ``--help``.
 """
 
 from __future__ import annotations
@@ -92,17 +92,17 @@ What it is for:
   image or the MediaPipe version changes; commit the JSON it writes.
 
 Setting up its virtualenv (once, from the repository root; CPython 3.9-3.12,
-which mediapipe 0.10.14 has wheels for; keep the venv OUTSIDE the repository):
-  python3 -m venv /work/venvs/parity
-  /work/venvs/parity/bin/pip install -r tools/requirements-parity.txt
+which mediapipe 0.10.14 has wheels for; .gitignore keeps .venv-*/ out of git):
+  python3 -m venv .venv-parity
+  .venv-parity/bin/pip install -r tools/requirements-parity.txt
 
 Running it (from the repository root):
-  /work/venvs/parity/bin/python tools/parity.py
-  /work/venvs/parity/bin/python tools/parity.py --image a.jpg b.jpg --out-dir /tmp/p
-  /work/venvs/parity/bin/python tools/parity.py --debug-out /tmp/astronaut_debug.json
-  /work/venvs/parity/bin/python tools/parity.py --video ../shared/data/real/dance_pose_1.mp4 \\
+  .venv-parity/bin/python tools/parity.py
+  .venv-parity/bin/python tools/parity.py --image a.jpg b.jpg --out-dir /tmp/p
+  .venv-parity/bin/python tools/parity.py --debug-out /tmp/astronaut_debug.json
+  .venv-parity/bin/python tools/parity.py --video ../shared/data/real/dance_pose_1.mp4 \\
       --out tests/data/dance_pose_1_mediapipe_video.json
-  /work/venvs/parity/bin/python tools/parity.py --video ../shared/data/real/dance_pose_1.mp4 \\
+  .venv-parity/bin/python tools/parity.py --video ../shared/data/real/dance_pose_1.mp4 \\
       --clip portrait --out tests/data/dance_pose_1_portrait_mediapipe_video.json
 
 Defaults: --image {DEFAULT_IMAGE.relative_to(REPO_ROOT)}  \
