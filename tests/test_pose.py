@@ -26,7 +26,7 @@ from dipd.perception.blazepose import (
     Roi,
     letterbox_roi,
 )
-from dipd.perception.models import choose_providers, default_models_dir
+from dipd.perception.models import choose_providers, cut_to_outputs, default_models_dir
 from dipd.perception.pose import LANDMARK_NAMES, BlazePose
 
 TOLERANCE_PX = 15.0  # MediaPipe's own legacy pose test threshold
@@ -349,3 +349,16 @@ def test_model_file_names_the_precision() -> None:
     assert model_file("pose_landmark_full.onnx", "fp32") == "pose_landmark_full.onnx"
     assert model_file("pose_landmark_full.onnx", "int8") == "pose_landmark_full.int8.onnx"
     assert model_file("mine", "int8") == "mine.int8.onnx"
+
+
+def test_int8_model_takes_its_segmentation_from_the_fp32_file(tmp_path: Path, astronaut) -> None:
+    """An int8 file is built already cut; the eval's person mask still has a model to ask."""
+    models = _copy_models(tmp_path)
+    data, _before, _after = cut_to_outputs(models / "pose_landmark_full.onnx", LANDMARK_OUTPUTS)
+    (models / "pose_landmark_full.int8.onnx").write_bytes(data)  # stands in for make models-int8
+    runtime = RuntimeConfig(precision="int8", verify_hashes=False)
+    bp = BlazePose(dataclasses.replace(Config().pose, models_dir=str(models), runtime=runtime),
+                   warm_up=False)
+    roi = bp.detect(astronaut)[0].roi()
+    assert bp.landmarker.model.uncut().path.name == "pose_landmark_full.onnx"
+    assert bp.landmarker.segmentation(astronaut, roi).shape == (256, 256)

@@ -206,16 +206,19 @@ class OnnxModel:
     """One onnxruntime session with its input name and outputs identified by shape.
 
     ``keep``: the outputs the caller reads, in the order it wants them; the graph is cut to
-    them at load (see the module's docstring).  ``None`` loads every output.
+    them at load (see the module's docstring).  ``None`` loads every output.  ``full``: the
+    file :meth:`uncut` opens (default ``path``; an int8 model, built already cut, names its
+    fp32 source).
     """
 
     def __init__(self, path: Path, runtime: RuntimeConfig, notice: Path | None = None,
-                 *, keep: Sequence[OutputSpec] | None = None) -> None:
+                 *, keep: Sequence[OutputSpec] | None = None, full: Path | None = None) -> None:
         import onnxruntime as ort  # imported here: `dipd --help` should not pay for it
 
         self.path = path
         self.nodes: tuple[int, int] | None = None  # (in the file, run) when cut
         self._load_args = (runtime, notice)
+        self._full = full or path  # the file with every output (an int8 file's fp32 source)
         self._uncut: OnnxModel | None = None
         if runtime.verify_hashes:
             verify_model(path, notice or path.parent / "NOTICE")
@@ -263,15 +266,15 @@ class OnnxModel:
         return pick_output(self.path, self.outputs, (shape_test, predicate))
 
     def uncut(self) -> OnnxModel:
-        """The same file with every output (its own session, opened on first use, then kept).
+        """The model with every output (its own session, opened on first use, then kept).
 
         For the tools that read what the daemon's session no longer computes (the eval reads
         the landmark model's person segmentation).
         """
-        if self.nodes is None or self.nodes[0] == self.nodes[1]:
+        if self._full == self.path and (self.nodes is None or self.nodes[0] == self.nodes[1]):
             return self
         if self._uncut is None:
-            self._uncut = OnnxModel(self.path, *self._load_args)
+            self._uncut = OnnxModel(self._full, *self._load_args)
         return self._uncut
 
     def run(self, tensor: np.ndarray) -> list[np.ndarray]:

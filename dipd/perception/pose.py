@@ -94,7 +94,8 @@ class BlazePose:
         if cfg.runtime.precision == "int8":
             log.warning("%s: int8 landmark model; its measured parity with MediaPipe fails "
                         "(docs/eval.md, int8): for experiments, not for the water", lmk_file.name)
-        lmk = OnnxModel(lmk_file, cfg.runtime, notice, keep=LANDMARK_OUTPUTS)
+        lmk = OnnxModel(lmk_file, cfg.runtime, notice, keep=LANDMARK_OUTPUTS,
+                        full=models_dir / cfg.landmark_model)
         self.detector = PoseDetector(det, cfg.min_detection_confidence)
         self.landmarker = LandmarkModel(lmk)
         self.cfg = cfg
