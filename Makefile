@@ -7,8 +7,8 @@ PY     := $(VENV)/bin/python
 DIPD   := $(VENV)/bin/dipd
 STAMP  := $(VENV)/.dipd-installed
 
-.PHONY: run test check hil lint bench replay venv models parity clean install install-venv \
-	install-files uninstall check-prefix check-install-python
+.PHONY: run test check hil lint bench replay venv models models-int8 parity clean install \
+	install-venv install-files uninstall check-prefix check-install-python
 
 # Install locations (`sudo make install`; DESTDIR stages into a temporary root).
 # The service runs with DynamicUser= and ProtectHome=, so its interpreter must live outside
@@ -66,6 +66,12 @@ models:
 	$(PYTHON) -m venv .venv-export
 	.venv-export/bin/pip install --quiet -r tools/requirements-export.txt
 	.venv-export/bin/python tools/export_models.py
+	$(MAKE) models-int8
+
+## models-int8: models/pose_landmark_full.int8.onnx (pose.runtime.precision: int8) from the fp32
+## model, calibrated on the real frames in ../shared/data/real/ (tools/quantize_models.py)
+models-int8: $(STAMP)
+	$(PY) tools/quantize_models.py
 
 ## parity: recompute the MediaPipe reference landmarks used by the tests (dev only)
 parity:
@@ -74,6 +80,10 @@ parity:
 	.venv-parity/bin/python tools/parity.py
 	.venv-parity/bin/python tools/parity.py --video ../shared/data/real/dance_pose_1.mp4 \
 		--out tests/data/dance_pose_1_mediapipe_video.json
+	for clip in portrait landscape mirrored half_rate upscaled_2x; do \
+	  .venv-parity/bin/python tools/parity.py --video ../shared/data/real/dance_pose_1.mp4 \
+	    --clip $$clip --out tests/data/dance_pose_1_$${clip}_mediapipe_video.json || exit 1; \
+	done
 
 ## install: dipd in its own virtualenv under $(PREFIX), the unit, and /etc/dipd/dipd.yaml
 ## (the config only when none is there: tuned gains are never overwritten)

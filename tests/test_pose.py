@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib.util
 import json
 import logging
 import math
 import shutil
+import sys
 from pathlib import Path
 
 import cv2
@@ -16,8 +18,15 @@ import pytest
 
 from dipd.config import Config, RuntimeConfig
 from dipd.errors import ModelError
-from dipd.perception.blazepose import Roi, letterbox_roi
-from dipd.perception.models import choose_providers, default_models_dir
+from dipd.perception.blazepose import (
+    DETECTOR_OUTPUTS,
+    LANDMARK_OUTPUTS,
+    SEGMENTATION_OUTPUT,
+    LandmarkModel,
+    Roi,
+    letterbox_roi,
+)
+from dipd.perception.models import choose_providers, cut_to_outputs, default_models_dir
 from dipd.perception.pose import LANDMARK_NAMES, BlazePose
 
 TOLERANCE_PX = 15.0  # MediaPipe's own legacy pose test threshold
@@ -27,6 +36,22 @@ DATA = Path(__file__).resolve().parent / "data"
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 DANCE = REAL / "dance_pose_1.mp4"
 DANCE_REFERENCE = DATA / "dance_pose_1_mediapipe_video.json"
+# The dance goal (15 px all, 8 px arm at 576 px) as fractions of any frame's longer side.
+CLIP_TOLERANCE = 0.026
+CLIP_ARM_TOLERANCE = 0.014
+
+
+def _clips_tool():
+    path = Path(__file__).resolve().parents[1] / "tools" / "clips.py"
+    spec = importlib.util.spec_from_file_location("clips", path)
+    assert spec and spec.loader
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["clips"] = mod  # dataclasses looks the module up by name
+    spec.loader.exec_module(mod)
+    return mod
+
+
+clips = _clips_tool()
 
 
 def read_video(path: Path) -> list[np.ndarray]:
@@ -78,6 +103,35 @@ def test_padded_frame_keeps_the_face_in_place(blazepose, astronaut, mediapipe_re
     ref = np.array(mediapipe_reference["landmarks"])[:, :2] + [150, 0]
     err = np.linalg.norm(pose.xy - ref, axis=1)
     assert err[:11].max() < ARM_TOLERANCE_PX, err.round(1)
+
+
+def test_cut_landmark_model_equals_the_full_model(blazepose, astronaut) -> None:
+    """The session runs only what dipd reads, and what it reads is the full graph's answer."""
+    lm = blazepose.landmarker
+    full = lm.model.uncut()
+    assert full is not lm.model and full.nodes is None
+    before, after = lm.model.nodes
+    assert after < before * 0.95, lm.model.nodes
+    assert len(lm.model.outputs) == len(LANDMARK_OUTPUTS) < len(full.outputs)
+    with pytest.raises(ModelError, match="expected one output with shape \\(1, 256, 256, 1\\)"):
+        lm.model.output_index(*SEGMENTATION_OUTPUT)
+    roi = blazepose.detect(astronaut)[0].roi()
+    tensor = lm.preprocess(astronaut, roi)
+    cut_out, full_out = lm.model.run(tensor), full.run(tensor)
+    for spec in LANDMARK_OUTPUTS:  # landmarks, pose flag, heatmap
+        a, b = cut_out[lm.model.output_index(*spec)], full_out[full.output_index(*spec)]
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-4, err_msg=spec[0])
+    np.testing.assert_allclose(lm(astronaut, roi).landmarks,
+                               LandmarkModel(full)(astronaut, roi).landmarks, atol=1e-4)
+    assert lm.segmentation(astronaut, roi).shape == (256, 256)
+
+
+def test_detector_reads_all_its_outputs(blazepose) -> None:
+    """Both detector heads are read (boxes and scores), so nothing is cut there."""
+    det = blazepose.detector.model
+    assert len(det.outputs) == len(DETECTOR_OUTPUTS) and det.nodes[0] == det.nodes[1]
+    assert det.uncut() is det
 
 
 def test_rotated_roi_gives_rotated_landmarks(blazepose, astronaut) -> None:
@@ -133,22 +187,51 @@ def dance() -> tuple[list[np.ndarray], dict]:
     ref = json.loads(DANCE_REFERENCE.read_text())
     assert len(frames) == len(ref["frames"]) == 120, (len(frames), len(ref["frames"]))
     assert frames[0].shape[:2] == (ref["height"], ref["width"])
-    pixels = hashlib.sha256()
-    for f in frames:
-        pixels.update(cv2.cvtColor(f, cv2.COLOR_BGR2RGB).tobytes())
-    assert pixels.hexdigest() == ref["decoded_pixels_sha256"], (
+    assert rgb_sha256(frames) == ref["decoded_pixels_sha256"], (
         f"OpenCV {cv2.__version__} decodes {DANCE.name} to other pixels than the reference's "
         f"{ref['decoder']}: the comparison would not be like for like"
     )
     return frames, ref
 
 
-def run_video(bp: BlazePose, frames: list[np.ndarray]) -> list:
+def run_video(bp: BlazePose, frames: list[np.ndarray], interval_s: float = 1 / 30.0) -> list:
     bp.reset()
     try:
-        return [bp.process(f, i / 30.0) for i, f in enumerate(frames)]
+        return [bp.process(f, i * interval_s) for i, f in enumerate(frames)]
     finally:
         bp.reset()
+
+
+def rgb_sha256(frames: list[np.ndarray]) -> str:
+    pixels = hashlib.sha256()
+    for f in frames:
+        pixels.update(cv2.cvtColor(f, cv2.COLOR_BGR2RGB).tobytes())
+    return pixels.hexdigest()
+
+
+@pytest.mark.parametrize("name", list(clips.CLIPS))
+def test_video_mode_matches_mediapipe_on_every_clip(blazepose, dance, name: str) -> None:
+    """Portrait, landscape, mirrored, half-rate and 2× clips of the dance video, every frame,
+    against MediaPipe 0.10.14's video mode on the same pixels at the same timestamps."""
+    source, _ = dance
+    clip = clips.CLIPS[name]
+    frames = clip.frames(source)
+    ref = json.loads((DATA / clips.reference_name(DANCE.stem, name)).read_text())
+    assert ref["clip"] == name and len(frames) == len(ref["frames"])
+    assert frames[0].shape[:2] == (ref["height"], ref["width"])
+    assert rgb_sha256(frames) == ref["decoded_pixels_sha256"], "not the reference's pixels"
+    side = max(ref["width"], ref["height"])
+    poses = run_video(blazepose, frames, ref["frame_interval_us"] * 1e-6)
+    worst = np.zeros((len(frames), 2))
+    for i, (pose, expected) in enumerate(zip(poses, ref["frames"], strict=True)):
+        assert (pose is None) == (expected is None), i
+        if pose is None:
+            continue
+        err = np.linalg.norm(pose.xy - np.array(expected)[:, :2], axis=1) / side
+        worst[i] = err.max(), err[ARM].max()
+    bad = np.nonzero((worst[:, 0] >= CLIP_TOLERANCE) | (worst[:, 1] >= CLIP_ARM_TOLERANCE))[0]
+    assert bad.size == 0, {int(i): (worst[i] * side).round(1).tolist() for i in bad[:10]}
+    assert worst.max() > 0.0  # really compared
 
 
 def test_video_mode_matches_mediapipe_video_mode_on_a_real_video(blazepose, dance) -> None:
@@ -234,7 +317,7 @@ def test_garbage_model_without_hash_check_fails_to_load_by_name(tmp_path: Path) 
     cfg = dataclasses.replace(
         Config().pose, models_dir=str(models), runtime=RuntimeConfig(verify_hashes=False)
     )
-    with pytest.raises(ModelError, match=r"pose_detection\.onnx: onnxruntime cannot load it"):
+    with pytest.raises(ModelError, match=r"pose_detection\.onnx: onnx(runtime)? cannot load it"):
         BlazePose(cfg, warm_up=False)
 
 
@@ -248,3 +331,34 @@ def test_unavailable_providers_fall_back_to_cpu(caplog: pytest.LogCaptureFixture
     assert choose_providers(["CUDAExecutionProvider", "CPUExecutionProvider"],
                             ["CUDAExecutionProvider", "CPUExecutionProvider"]) == [
         "CUDAExecutionProvider", "CPUExecutionProvider"]
+
+
+def test_int8_precision_needs_its_model_file(tmp_path: Path) -> None:
+    models = _copy_models(tmp_path)
+    (models / "pose_landmark_full.int8.onnx").unlink(missing_ok=True)
+    runtime = dataclasses.replace(RuntimeConfig(), precision="int8")
+    cfg = dataclasses.replace(Config().pose, models_dir=str(models), runtime=runtime)
+    with pytest.raises(ModelError, match=r"pose_landmark_full\.int8\.onnx: model file not found "
+                       r"\(pose\.runtime\.precision: int8; build it with make models-int8\)"):
+        BlazePose(cfg, warm_up=False)
+
+
+def test_model_file_names_the_precision() -> None:
+    from dipd.perception.models import model_file
+
+    assert model_file("pose_landmark_full.onnx", "fp32") == "pose_landmark_full.onnx"
+    assert model_file("pose_landmark_full.onnx", "int8") == "pose_landmark_full.int8.onnx"
+    assert model_file("mine", "int8") == "mine.int8.onnx"
+
+
+def test_int8_model_takes_its_segmentation_from_the_fp32_file(tmp_path: Path, astronaut) -> None:
+    """An int8 file is built already cut; the eval's person mask still has a model to ask."""
+    models = _copy_models(tmp_path)
+    data, _before, _after = cut_to_outputs(models / "pose_landmark_full.onnx", LANDMARK_OUTPUTS)
+    (models / "pose_landmark_full.int8.onnx").write_bytes(data)  # stands in for make models-int8
+    runtime = RuntimeConfig(precision="int8", verify_hashes=False)
+    bp = BlazePose(dataclasses.replace(Config().pose, models_dir=str(models), runtime=runtime),
+                   warm_up=False)
+    roi = bp.detect(astronaut)[0].roi()
+    assert bp.landmarker.model.uncut().path.name == "pose_landmark_full.onnx"
+    assert bp.landmarker.segmentation(astronaut, roi).shape == (256, 256)
