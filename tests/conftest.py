@@ -195,7 +195,7 @@ def blazepose() -> BlazePose:
     return BlazePose(Config().pose)
 
 
-_SESSIONS: dict[tuple[Path, Any, Path | None], Any] = {}
+_SESSIONS: dict[tuple[Path, Any, Path | None, str], Any] = {}
 
 
 @contextlib.contextmanager
@@ -211,13 +211,15 @@ def shared_models() -> Iterator[None]:
 
     real = models.OnnxModel
 
-    def cached(path: Path, runtime: Any, notice: Path | None = None) -> Any:
+    def cached(path: Path, runtime: Any, notice: Path | None = None, **options: Any) -> Any:
         where = Path(path).resolve()
         if where.parent != MODELS:
-            return real(path, runtime, notice)
-        key = (where, runtime, Path(notice).resolve() if notice else None)
+            return real(path, runtime, notice, **options)
+        # The options (the outputs kept, the uncut file) make another graph: another session.
+        key = (where, runtime, Path(notice).resolve() if notice else None,
+               repr(sorted(options.items())))
         if key not in _SESSIONS:
-            _SESSIONS[key] = real(path, runtime, notice)
+            _SESSIONS[key] = real(path, runtime, notice, **options)
         return _SESSIONS[key]
 
     with pytest.MonkeyPatch.context() as mp:
