@@ -264,10 +264,12 @@ def build_parser() -> argparse.ArgumentParser:
         parents=[common],
         help="open the link and leave the thrusters safe: neutral, controls released, disarmed "
         "if dipd armed (what systemd runs after the daemon ends, a kill included)",
-        description="Open the configured link (no camera, no models), send neutral, release an "
-        "autopilot's RC overrides back to the pilot, disarm only if the daemon's state file "
-        "(link.state_file, or $RUNTIME_DIRECTORY/link-state.json) says dipd armed the vehicle, "
-        "and close. The unit runs it as ExecStopPost=. Exit 0 when every step made it.",
+        description="Open the link the daemon opened, as its runtime note says (link.state_file, "
+        "or $RUNTIME_DIRECTORY/link-state.json; the configuration only when no daemon noted "
+        "one), without a camera or models. A board: neutral and disarmed. An autopilot: "
+        "neutral and the RC overrides released only if dipd had control, disarmed only if "
+        "dipd armed it. The unit runs it as ExecStopPost=. Exit 0 when the far end confirmed "
+        "everything asked for, 1 when it did not, 2 with neither a note nor a valid config.",
     )
 
     c = sub.add_parser(
@@ -543,6 +545,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         return doctor_main(getattr(args, "config", None), seconds=args.seconds,
                            checks=set(args.checks) if args.checks else None,
                            recordings_dir=args.recordings)
+    if args.command == "safe-stop":  # it acts on what ran, the configuration only if nothing did
+        from dipd.runtime.safe_stop import safe_stop_main
+
+        return safe_stop_main(getattr(args, "config", None))
     cfg = _load(args.config)
     if args.command == "replay":
         return _cmd_replay(args, cfg)
@@ -552,12 +558,6 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _cmd_run(args, cfg)
     if args.command == "eval":
         return _cmd_eval(args, cfg)
-    if args.command == "safe-stop":
-        from dipd.runtime.instance_lock import hold_devices
-        from dipd.runtime.safe_stop import safe_stop
-
-        with hold_devices(cfg):  # never beside a running dipd: it would steal the link
-            return safe_stop(cfg)
     raise AssertionError(f"unhandled command {args.command}")  # argparse guarantees a command
 
 

@@ -171,17 +171,15 @@ def test_a_killed_daemon_is_made_safe_by_safe_stop_as_the_unit_runs_it(rig: Rig,
     t_done = time.monotonic()
     assert "neutral" in r.stdout and "disarmed" in r.stdout, r.stdout
     if link == "serial":
-        # A new host session numbers from 0: to a board still armed by the killed run its
-        # DISARM may be stale and dropped (docs/protocol.md §3, §6); then the board's own
-        # timeout disarms it. Either way it ends disarmed at zero within board_timeout_ms.
-        board.wait_event(lambda e: e["event"] in ("disarm", "timeout") and not e["armed"],
+        # The new host session numbers on from the board's STATUS (docs/protocol.md §3), so
+        # its DISARM is accepted: test_stop.py checks it is not the board's own timeout.
+        board.wait_event(lambda e: e["event"] == "disarm" and not e["armed"],
                          5.0, "the board disarmed", after=t_kill)
     else:
         board.wait_event(lambda e: e["event"] == "disarmed", 5.0, "the disarm", after=t_kill)
     board.stop()
     after = [c for c in board.commands() if c["t"] > t_kill]
-    # (A serial board may drop the new session's setpoints as stale: then there are none.)
-    assert after or link == "serial"
+    assert after
     assert all(is_neutral(c, link) or is_release(c) for c in after)
     if link == "serial":
         ends = [e for e in board.events("disarm", "timeout") if e["t"] > t_kill]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import subprocess
 import time
 
 import pytest
@@ -16,7 +17,9 @@ from hil_tests.rig import (
     Dipd,
     Rig,
     approach_script,
+    dipd_command,
     is_neutral,
+    needs_emulator,
     needs_link,
 )
 
@@ -120,3 +123,53 @@ def test_sigkill_mid_approach_board_timeout_neutralises(rig: Rig, link: str) -> 
         assert fired["action"] == "neutral+disarm"
         outs = board.events("outputs")[-1]
         assert not outs["armed"] and all(v == 1500 for v in outs["channels"].values())
+
+
+@pytest.mark.parametrize("config_after", ["unchanged", "invalid"])
+def test_sigkill_on_the_serial_board_then_safe_stop_takes_the_session_over(
+        rig: Rig, config_after: str) -> None:
+    """Issue 16, defect 1 and 2: the unit's ExecStopPost= after a SIGKILL mid-approach.
+
+    Was: the new process numbered its frames from 0, the board (still armed by the dead one)
+    dropped them all as replays, safe-stop printed "disarmed" and exited 0, and thrust went on
+    until the board's own timeout (3 s here).  And with the config file broken meanwhile,
+    safe-stop stopped on the config error before it opened anything.  Now it takes the session
+    over (numbering from the board's STATUS), on the link the daemon noted it opened.
+    """
+    needs_emulator("it reads the emulator's command log")
+    board_timeout_ms = 3000
+    board = rig.start_board("serial", "--timeout-ms", str(board_timeout_ms))
+    assert isinstance(board, Board)
+    runtime = rig.tmp / "run"  # what RuntimeDirectory=dipd gives the service
+    env = {"RUNTIME_DIRECTORY": str(runtime)}
+    cfg = rig.config(board, rig.write_script(approach_script()),
+                     link={"serial": {"board_timeout_ms": board_timeout_ms}})
+    dipd = rig.start_dipd(cfg, env=env)
+    t_approach = dipd.wait_state("APPROACH", 20.0)["t"]
+    board.wait_event(lambda e: board.is_command(e) and not is_neutral(e, "serial"), 10.0,
+                     "thrust at the board", after=t_approach)
+    t_kill = dipd.proc.signal(signal.SIGKILL)
+    assert dipd.proc.wait(5.0) == -signal.SIGKILL
+    if config_after == "invalid":  # an edit mid-run: it no longer even parses as a dipd config
+        cfg.write_text("link:\n  type: serial\n  serial: {port: 42, board_timeout_ms: -1}\n")
+    r = subprocess.run([*dipd_command(), "safe-stop", "--config", str(cfg)], cwd=rig.tmp,
+                       env={**_env(), **env}, capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stdout + r.stderr
+    end = board.wait_event(lambda e: e["event"] in ("disarm", "timeout") and not e["armed"],
+                           5.0, "the board disarmed", after=t_kill)
+    board.stop()
+    assert end["event"] == "disarm", f"the board's own timeout had to stop it: {r.stdout}"
+    assert "neutral (confirmed)" in r.stdout and "disarmed (confirmed)" in r.stdout, r.stdout
+    disarm = end
+    first_contact = min(e["t"] for e in board.events() if e["t"] > t_kill and "seq" in e)
+    assert disarm["t"] - first_contact < 0.5, disarm["t"] - first_contact
+    assert disarm["outputs"] == [0, 0, 0] and not disarm["armed"]
+    later = [c for c in board.commands() if c["t"] > t_kill and c.get("result") == "ok"]
+    assert all(is_neutral(c, "serial") for c in later), later
+
+
+def _env() -> dict[str, str]:
+    import os
+
+    return {k: v for k, v in os.environ.items()
+            if k not in ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID")}

@@ -31,6 +31,7 @@ from dipd.links.can import (
     CanLink,
     esc_value,
 )
+from dipd.runtime.stop_path import StopPlan, stop_link
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -265,9 +266,13 @@ def test_neutral_is_zeros_and_stop_ends_in_zeros(rig) -> None:
     assert bytes(f.data[:-1]) == raw_command_payload([0, 0, 0])
     link.send(Setpoint(yaw=0.5))
     drain(peer)
-    link.stop()  # neutral, disarm (zeros again), close
-    got = recv_all(peer, 2)
-    assert all(bytes(g.data[:-1]) == raw_command_payload([0, 0, 0]) for g in got)
+    stop_link(link, StopPlan(disarm=True), confirm_s=0.0)  # neutral, disarm (zeros), close
+    got = []
+    while (m := peer.recv(timeout=0.2)) is not None:
+        got.append(m)
+    raw = [g for g in got if (g.arbitration_id >> 8) & 0xFFFF == DTID_RAW_COMMAND]
+    assert len(raw) >= 2  # neutral and the disarm's zeros (a NodeStatus may come between)
+    assert all(bytes(g.data[:-1]) == raw_command_payload([0, 0, 0]) for g in raw)
     assert not link.poll(0.0).connected
     with pytest.raises(LinkError, match="virtual"):
         link.send(Setpoint())

@@ -8,8 +8,9 @@ import pytest
 
 from dipd.config import LinkConfig, SerialLinkConfig
 from dipd.control.setpoint import NEUTRAL, Setpoint
-from dipd.links.base import LinkError, ThrusterLink
+from dipd.links.base import FarEnd, LinkError, ThrusterLink
 from dipd.links.fake import FakeLink
+from dipd.runtime.stop_path import StopPlan, stop_link
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -128,7 +129,8 @@ def test_stop_sends_neutral_then_disarm_then_closes(clock: Clock) -> None:
     link = _link(clock)
     link.arm()
     _stream(link, clock, Setpoint(surge=0.3), 0.2)
-    link.stop()
+    report = stop_link(link, StopPlan(disarm=True), clock=clock)
+    assert report.ok and report.far_end == FarEnd(heard=True, neutral=True, disarmed=True)
     last_two = link.commands[-2:]
     assert [c.event for c in last_two] == ["setpoint", "disarm"]
     assert last_two[0].outputs == (0, 0, 0) and last_two[0].result == "ok"
@@ -202,7 +204,7 @@ def test_default_clock_and_config() -> None:
     link.arm()
     link.send(Setpoint(heave=0.5))
     assert link.current_setpoint() == Setpoint(heave=0.5)
-    link.stop()
+    assert stop_link(link, StopPlan(disarm=True)).ok
 
 
 def test_config_is_used(clock: Clock) -> None:

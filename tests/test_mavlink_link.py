@@ -35,6 +35,7 @@ from dipd.links.mavlink import (
     override_values,
     pwm_for,
 )
+from dipd.runtime.stop_path import StopPlan, stop_link
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -373,7 +374,8 @@ def test_stop_sends_neutral_then_releases_the_channels_and_disarms(rig) -> None:
     r.link.arm()
     r.until(lambda s: s.armed)
     r.link.send(Setpoint(surge=0.7))
-    r.link.stop()
+    # The sim answers in this thread: no wait for its word here (test_stop_path waits).
+    stop_link(r.link, StopPlan(neutral=True, release=True, disarm=True), confirm_s=0.0)
     r.sim_until(lambda: not r.sim.armed)
     overrides = [e["channels"] for e in r.sim.events("rc_override")]
     # Neutral first, then 0 = "back to the pilot's RC" on the driven channels 1–8.

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from dipd.control.setpoint import Setpoint
 from dipd.emulators.board import ThrusterBoard
 from dipd.links import protocol as p
+from dipd.links.base import FarEnd
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -497,3 +498,64 @@ def test_board_never_applies_anything_but_valid_setpoints(
             b.feed(p.encode(p.SetpointMsg(seq, *vals)), 0.0)
             seq += 1
             assert b.outputs in sent
+
+
+# --------------------------------------------------------------------------------------------
+# A new host process taking over a session the board still holds (issue 16, defect 1)
+# --------------------------------------------------------------------------------------------
+
+
+def _armed_by_a_dead_host(seq_start: int = 0) -> ThrusterBoard:
+    """A board armed and driven by a host session that then died (numbering from seq_start)."""
+    b, h = _board()
+    h.send(p.ArmMsg(seq_start, 3000), 0.0)
+    for i in range(1, 40):
+        h.send(p.SetpointMsg((seq_start + i) % p.SEQ_MOD, 300, 300, 0), 0.01 * i)
+    assert b.armed and b.outputs == (300, 300, 0)
+    return b
+
+
+def _talk(b: ThrusterBoard, host: p.HostSession, data: bytes, now: float) -> None:
+    host.receive(b.feed(data, now), now)
+
+
+@pytest.mark.parametrize("dead_from", [0, 100, 65530])
+def test_a_new_host_session_numbers_past_the_board_s_last_seq(dead_from: int) -> None:
+    """Was: the new process numbered from 0, so the board dropped its DISARM and every SETPOINT
+    as replays and kept the dead session's thrust until its own timeout."""
+    b = _armed_by_a_dead_host(dead_from)
+    host = p.HostSession(3000)
+    _talk(b, host, host.reset(1.0), 1.0)  # hello: DISARM (stale when dead_from < 2), HEARTBEAT
+    assert host.last_status is not None  # the board answered the HEARTBEAT with its STATUS
+    _talk(b, host, host.disarm(1.01), 1.01)
+    assert not b.armed and b.outputs == (0, 0, 0)
+    assert host.far_end(1.01) == FarEnd(heard=True, neutral=True, disarmed=True)
+
+
+def test_a_board_left_armed_by_a_dead_host_is_disarmed_by_the_next_setpoint() -> None:
+    """The new daemon never armed it: its stream disarms it instead of feeding the old session."""
+    b = _armed_by_a_dead_host(7)
+    host = p.HostSession(3000)
+    hello = host.reset(1.0)
+    _talk(b, host, hello, 1.0)
+    _talk(b, host, host.setpoint(Setpoint(), 1.02), 1.02)
+    assert not b.armed and b.outputs == (0, 0, 0)
+    assert host.counters.disarm_resends == 1
+
+
+def test_the_host_never_numbers_backwards_on_a_status() -> None:
+    host = p.HostSession()
+    host.reset(0.0)
+    for _ in range(10):
+        host.heartbeat(0.0)
+    nxt = host._tx.peek
+    st = p.StatusMsg(0, 0, 0, 0, 0, 500, 3, 0, 0, 0, 0, 0, 0, 0)  # the board's last_seq 3: behind
+    host.receive(p.encode(st), 0.1)
+    assert host._tx.peek == nxt and host.counters.resyncs == 0
+
+
+def test_far_end_needs_a_status_from_after_the_moment_asked() -> None:
+    b, _ = _board()
+    host = p.HostSession()
+    _talk(b, host, host.reset(0.0), 0.0)
+    assert host.far_end(0.0).heard and not host.far_end(0.5).heard

@@ -28,6 +28,7 @@ from dipd.emulators.board import ThrusterBoard
 from dipd.links import protocol as p
 from dipd.links.base import LinkError, LinkStatus
 from dipd.links.serial import SerialLink
+from dipd.runtime.stop_path import StopPlan, stop_link
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -176,7 +177,7 @@ def test_stop_sends_neutral_then_disarm(board: PtyBoard, link: SerialLink) -> No
     link.arm()
     for _ in range(3):
         link.send(Setpoint(surge=0.2))
-    link.stop()
+    assert stop_link(link, StopPlan(disarm=True)).ok
     assert not link.is_open
     wait_for(lambda: board.events("disarm")[1:], what="the final DISARM")
     cmds = [e for e in board.events() if e.event in ("setpoint", "disarm", "arm")]
@@ -275,7 +276,8 @@ def test_loop_url_hears_only_its_own_frames() -> None:
     link.send(Setpoint(surge=0.1))
     st = link.poll(time.monotonic())
     assert st.received == 0 and st.detail["unexpected"] == 4  # DISARM, HEARTBEAT, ARM, SETPOINT
-    link.stop()
+    report = stop_link(link, StopPlan(disarm=True), confirm_s=0.1)
+    assert not report.ok and not report.far_end.heard  # its own echo is no confirmation
 
 
 # --------------------------------------------------------------------------------------------
@@ -354,7 +356,7 @@ def test_emulator_logs_commands_and_exits_cleanly(
                                          if r["result"] == "ok"]) >= 5)
     st = link.poll(time.monotonic())
     assert st.armed and st.detail["healthy"]
-    link.stop()
+    assert stop_link(link, StopPlan(disarm=True)).ok
     wait_for(lambda: emu.events("disarm")[1:], what="DISARM in the log")
     assert emu.terminate() == 0
     recs = emu.records()
@@ -394,7 +396,7 @@ def test_emulator_garbage_never_corrupts_a_command(
     assert st.dropped > 0 and st.detail["healthy"] and st.armed
     for r in emu.events("setpoint"):
         assert tuple(r["outputs"]) in sent
-    link.stop()
+    assert stop_link(link, StopPlan(disarm=True)).ok
     assert emu.terminate() == 0
 
 
@@ -421,7 +423,7 @@ def test_emulator_replug_and_reconnect(emulator_factory: Callable[..., Emulator]
     st = _stream_until(link, Setpoint(surge=0.1), lambda: any(
         r["result"] == "ok" for r in emu.events("setpoint")))
     assert st.reconnects == 1
-    link.stop()
+    assert stop_link(link, StopPlan(disarm=True)).ok
     assert emu.terminate() == 0
 
 

@@ -41,6 +41,19 @@ class LinkStatus:
     pilot_input_age_s: float | None = None
 
 
+@dataclass(frozen=True)
+class FarEnd:
+    """What the far end itself reported after a given moment; None: it cannot tell that.
+
+    The stop path (:mod:`dipd.runtime.stop_path`) counts a stop as made only from this, never
+    from what was sent: a write that "succeeded" may have been dropped as a replay.
+    """
+
+    heard: bool = False  # anything from the far end since then
+    neutral: bool | None = None  # its outputs are neutral (a board's STATUS)
+    disarmed: bool | None = None  # it says disarmed (a board's STATUS, an autopilot's HEARTBEAT)
+
+
 class ThrusterLink(abc.ABC):
     """A connection to whatever turns setpoints into thrust."""
 
@@ -79,7 +92,7 @@ class ThrusterLink(abc.ABC):
 
     @abc.abstractmethod
     def close(self) -> None:
-        """Release the device.  Callers send neutral (and disarm) first; see :meth:`stop`."""
+        """Release the device.  Callers stop it first: :func:`dipd.runtime.stop_path.stop_link`."""
 
     def neutral(self) -> None:
         """Send neutral now."""
@@ -88,13 +101,14 @@ class ThrusterLink(abc.ABC):
     def release(self) -> None:  # noqa: B027 - optional: only an autopilot has a pilot
         """Hand the controls back to the pilot (an autopilot's RC overrides); boards: nothing."""
 
-    def stop(self) -> None:
-        """The safe ending: neutral, release, disarm, close; each step tried even if one fails."""
-        errors: list[BaseException] = []
-        for step in (self.neutral, self.release, self.disarm, self.close):
-            try:
-                step()
-            except Exception as exc:  # keep going: the next step may still make it safe
-                errors.append(exc)
-        if errors:
-            raise LinkError(f"{self.name}: stopping: {'; '.join(str(e) for e in errors)}")
+    def request_report(self) -> None:  # noqa: B027 - optional: a board that reports on demand
+        """Ask the far end to report its state now (a board's HEARTBEAT → STATUS)."""
+
+    def far_end(self, status: LinkStatus, now: float, since: float) -> FarEnd:
+        """What the far end reported at or after ``since`` (``status`` is ``poll(now)``'s).
+
+        This default knows only that something was heard; links whose far end reports its
+        outputs or its arming say more.
+        """
+        age = status.last_rx_age_s
+        return FarEnd(heard=status.connected and age is not None and now - age >= since - 1e-9)

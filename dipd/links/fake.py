@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dipd.config import LinkConfig
 from dipd.control.setpoint import NEUTRAL, Setpoint
 from dipd.emulators.board import BoardEvent, ThrusterBoard
-from dipd.links.base import LinkError, LinkStatus, ThrusterLink
+from dipd.links.base import FarEnd, LinkError, LinkStatus, ThrusterLink
 from dipd.links.protocol import THRUST_MAX, HostSession
 
 COMMAND_EVENTS = frozenset({"setpoint", "arm", "disarm"})
@@ -160,6 +160,14 @@ class FakeLink(ThrusterLink):
     def poll(self, now: float) -> LinkStatus:
         with self._lock:
             return self._poll_unlocked(now)
+
+    def request_report(self) -> None:
+        with self._lock:
+            self._to_board(self.session.heartbeat(self._clock()))
+
+    def far_end(self, status: LinkStatus, now: float, since: float) -> FarEnd:
+        with self._lock:
+            return self.session.far_end(since)
 
     def current_outputs(self) -> tuple[float, float, float]:
         """(aft_left, aft_right, vertical) in [−1, 1] as the board drives them now."""

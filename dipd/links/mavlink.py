@@ -56,7 +56,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from dipd.config import LinkConfig, MavlinkLinkConfig
 from dipd.control.setpoint import Setpoint
-from dipd.links.base import LinkError, LinkStatus, ThrusterLink
+from dipd.links.base import FarEnd, LinkError, LinkStatus, ThrusterLink
 
 UINT16_MAX = 65535
 CHANNEL_IGNORE = UINT16_MAX  # "ignore this field" on every channel, 1–18
@@ -354,6 +354,18 @@ class MavlinkLink(ThrusterLink):
             self.poll(self._clock())
             time.sleep(min(0.01, max(0.0, deadline - time.monotonic())))
         return self._command
+
+    def far_end(self, status: LinkStatus, now: float, since: float) -> FarEnd:
+        """The autopilot's own HEARTBEAT at or after ``since``: heard, and whether it is armed.
+
+        ArduSub does not echo the overrides it applies on this link, so neutral is unknown.
+        """
+        age = status.detail.get("heartbeat_age_s")
+        if not status.connected or not isinstance(age, (int, float)) or \
+                now - age < since - 1e-9:
+            return FarEnd()
+        return FarEnd(heard=True, disarmed=None if status.vehicle_armed is None
+                      else not status.vehicle_armed)
 
     # ---------------------------------------------------------------------------- polling
 

@@ -18,7 +18,7 @@ from typing import ClassVar
 
 from dipd.control.allocation import allocate
 from dipd.control.setpoint import Setpoint
-from dipd.links.base import LinkStatus
+from dipd.links.base import FarEnd, LinkStatus
 
 VERSION = 1
 DELIMITER = b"\x00"
@@ -444,6 +444,8 @@ class HostCounters:
     unexpected: int = 0  # valid messages the host does not take (board → host types only)
     unmatched_acks: int = 0  # ACKs naming a seq we have no record of
     arm_resends: int = 0  # ARMs re-sent because the board was not confirmed armed
+    disarm_resends: int = 0  # DISARMs sent because the board is armed and nobody asked for it
+    resyncs: int = 0  # numbering moved past the board's last_seq (a session taken over)
     board_disarms: int = 0  # the board disarmed itself after confirming an arm (its timeout)
     ack_ok: int = 0
     ack_not_armed: int = 0
@@ -471,6 +473,12 @@ class HostSession:
     reboot): the wish to be armed is dropped, and only a new explicit :meth:`arm` re-arms it, so
     a stalled control loop never silently resumes thrust.  A new connection (:meth:`reset`)
     starts disarmed: after a reconnect the caller arms again, explicitly.
+
+    A new process takes over a session the board still holds (docs/protocol.md §3): every
+    STATUS carries the board's ``last_seq``, and when it is not behind this host's next seq the
+    numbering moves past it, so the next DISARM or SETPOINT is fresh to the board instead of a
+    replay.  A board that says "armed" when the caller does not want it armed (a session left
+    by a dead process) gets a DISARM before each setpoint, at most every ``arm_retry_s``.
     """
 
     def __init__(
@@ -499,6 +507,8 @@ class HostSession:
         self._last_rx: float | None = None
         self._last_tx: float | None = None
         self._last_arm_tx: float | None = None
+        self._last_disarm_tx: float | None = None
+        self._last_status_rx: float | None = None
         self._arm_confirmed = False  # the board said "armed" since the last arm()
 
     def reset(self, now: float) -> bytes:
@@ -516,6 +526,9 @@ class HostSession:
         self._opened_at = now
         self._last_rx = None
         self._last_arm_tx = None
+        self._last_disarm_tx = None
+        self._last_status_rx = None
+        self.last_status = None
         self._arm_confirmed = False
         return (DELIMITER + self._frame(DisarmMsg(self._tx.take()), now)
                 + self._frame(HeartbeatMsg(self._tx.take()), now))
@@ -529,6 +542,11 @@ class HostSession:
         ):
             self.counters.arm_resends += 1
             out = self._arm_frame(now)
+        elif not self.want_armed and self.board_armed is True and (
+            self._last_disarm_tx is None or now - self._last_disarm_tx >= self.arm_retry_s
+        ):
+            self.counters.disarm_resends += 1
+            out = self.disarm(now)
         self.counters.sent += 1
         self.last_setpoint_seq = self._tx.take()
         return out + self._frame(SetpointMsg(self.last_setpoint_seq, *setpoint_outputs(sp)), now)
@@ -541,12 +559,17 @@ class HostSession:
     def disarm(self, now: float) -> bytes:
         self.want_armed = False
         self._arm_confirmed = False
+        self._last_disarm_tx = now
         return self._frame(DisarmMsg(self._tx.take()), now)
+
+    def heartbeat(self, now: float) -> bytes:
+        """A HEARTBEAT: the board answers with a STATUS at once."""
+        return self._frame(HeartbeatMsg(self._tx.take()), now)
 
     def heartbeat_if_due(self, now: float) -> bytes:
         if self._last_tx is not None and now - self._last_tx < self.heartbeat_s:
             return b""
-        return self._frame(HeartbeatMsg(self._tx.take()), now)
+        return self.heartbeat(now)
 
     def _arm_frame(self, now: float) -> bytes:
         self._last_arm_tx = now
@@ -578,9 +601,17 @@ class HostSession:
                 self._on_ack(msg, now)
             elif isinstance(msg, StatusMsg):
                 self.last_status = msg
+                self._last_status_rx = now
+                self._number_past(msg.last_seq)
                 self._board_says(msg.armed)
             accepted.append(msg)
         return accepted
+
+    def _number_past(self, board_last: int) -> None:
+        """Keep the next seq newer than the board's last accepted one (a session taken over)."""
+        if not seq_newer(self._tx.peek, board_last):
+            self._tx = SeqCounter(seq_next(board_last))
+            self.counters.resyncs += 1
 
     def _board_says(self, armed: bool) -> None:
         """The board's own word on arming; a confirmed arm that is gone is not re-armed."""
@@ -609,6 +640,14 @@ class HostSession:
 
     # -- health --------------------------------------------------------------------------------
 
+    def far_end(self, since: float) -> FarEnd:
+        """What the board's own STATUS said, if one came at or after ``since`` (the stop path
+        confirms neutral and disarmed from it, never from what was sent)."""
+        st, t = self.last_status, self._last_status_rx
+        if st is None or t is None or t < since:
+            return FarEnd()
+        return FarEnd(heard=True, neutral=st.outputs == (0, 0, 0), disarmed=not st.armed)
+
     def rx_age(self, now: float) -> float | None:
         """Seconds since the board was last heard; since the connection opened if never."""
         ref = self._last_rx if self._last_rx is not None else self._opened_at
@@ -630,6 +669,8 @@ class HostSession:
             "unexpected": c.unexpected,
             "unmatched_acks": c.unmatched_acks,
             "arm_resends": c.arm_resends,
+            "disarm_resends": c.disarm_resends,
+            "resyncs": c.resyncs,
             "board_disarms": c.board_disarms,
             "ack_ok": c.ack_ok,
             "ack_not_armed": c.ack_not_armed,

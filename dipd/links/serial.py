@@ -20,7 +20,7 @@ import serial
 
 from dipd.config import LinkConfig
 from dipd.control.setpoint import Setpoint
-from dipd.links.base import LinkError, LinkStatus, ThrusterLink
+from dipd.links.base import FarEnd, LinkError, LinkStatus, ThrusterLink
 from dipd.links.protocol import HostSession
 
 
@@ -85,6 +85,12 @@ class SerialLink(ThrusterLink):
 
     def disarm(self) -> None:
         self._write(self.session.disarm(self._clock()))
+
+    def request_report(self) -> None:
+        self._write(self.session.heartbeat(self._clock()))
+
+    def far_end(self, status: LinkStatus, now: float, since: float) -> FarEnd:
+        return self.session.far_end(since)
 
     def poll(self, now: float) -> LinkStatus:
         """Never raises: a failed device shows as ``connected=False`` (``detail["error"]``)."""

@@ -27,16 +27,12 @@ Two kinds of far end:
 
 from __future__ import annotations
 
-import json
 import logging
-import os
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 from dipd.config import LinkConfig
-from dipd.links.base import LinkStatus, ThrusterLink
+from dipd.links.base import LinkStatus
+from dipd.runtime.link_note import StateFile
 
 log = logging.getLogger(__name__)
 
@@ -65,48 +61,6 @@ class Verdict:
 
 
 YES = Verdict(True)
-
-
-class StateFile:
-    """Whether dipd armed the vehicle, kept where ``dipd safe-stop`` looks after a crash.
-
-    Written atomically (temporary file, then rename) on every change; failures are logged once
-    and never raised: the daemon's own stop does not depend on it.
-    """
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._warned = False
-
-    @classmethod
-    def from_config(cls, cfg: LinkConfig) -> StateFile | None:
-        """``link.state_file``, else ``$RUNTIME_DIRECTORY/link-state.json`` (systemd), else None."""
-        if cfg.state_file:
-            return cls(Path(cfg.state_file))
-        runtime = os.environ.get("RUNTIME_DIRECTORY", "").split(":")[0]
-        return cls(Path(runtime) / "link-state.json") if runtime else None
-
-    def write(self, *, armed_by_dipd: bool, link: str) -> None:
-        data = {"armed_by_dipd": armed_by_dipd, "link": link, "pid": os.getpid(),
-                "wall_time": time.time()}
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            tmp.write_text(json.dumps(data) + "\n")
-            os.replace(tmp, self.path)
-        except OSError as exc:
-            if not self._warned:
-                self._warned = True
-                log.warning("cannot write the link state file %s: %s (dipd safe-stop will not "
-                            "know whether dipd armed the vehicle)", self.path, exc)
-
-    def read_armed_by_dipd(self) -> bool:
-        """What the last daemon noted; False when there is no readable note."""
-        try:
-            data = json.loads(self.path.read_text())
-        except (OSError, ValueError):
-            return False
-        return isinstance(data, dict) and data.get("armed_by_dipd") is True
 
 
 class Arming:
@@ -301,27 +255,6 @@ class Arming:
 
 
 def read_armed_by_dipd(cfg: LinkConfig) -> bool:
-    """For ``dipd safe-stop``: did the daemon that ran last note that it armed the vehicle?"""
+    """Did the daemon that ran last note that it armed the vehicle?"""
     sf = StateFile.from_config(cfg)
     return sf.read_armed_by_dipd() if sf is not None else False
-
-
-def clear_state(cfg: LinkConfig) -> None:
-    """For ``dipd safe-stop`` after a confirmed disarm."""
-    sf = StateFile.from_config(cfg)
-    if sf is not None:
-        sf.write(armed_by_dipd=False, link=cfg.type)  # logs, never raises
-
-
-def wait_disarmed(link: ThrusterLink, timeout_s: float,
-                  clock: Callable[[], float] = time.monotonic) -> LinkStatus | None:
-    """Poll ``link`` (bounded) for the autopilot heartbeat that shows the vehicle disarmed;
-    that status, or None when none came in time."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        status = link.poll(clock())
-        if status.vehicle_armed is False:
-            return status
-        if time.monotonic() >= deadline:
-            return None
-        time.sleep(0.05)

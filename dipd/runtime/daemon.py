@@ -44,12 +44,13 @@ from dipd.config import Config
 from dipd.control.approach import ApproachController
 from dipd.control.setpoint import NEUTRAL, Setpoint
 from dipd.links.base import LinkError, LinkStatus, ThrusterLink
-from dipd.runtime.arming import ARM, DISARM, Arming, StateFile, wait_disarmed
+from dipd.runtime.arming import ARM, DISARM, Arming, StateFile
 from dipd.runtime.frozen import FrozenFrames
 from dipd.runtime.mission import Mission, State, Transition
 from dipd.runtime.notify import Notifier
 from dipd.runtime.perception import PerceptionWorker, WorkResult
 from dipd.runtime.progress import ProgressMonitor
+from dipd.runtime.stop_path import StopPlan, stop_link
 from dipd.sources.camera import CameraError, CameraSource, EndOfStream, Reopener
 from dipd.telemetry import Fanout, Telemetry, transition_text
 
@@ -231,6 +232,8 @@ class Daemon:
         assert self._stop_event is not None
         await loop.run_in_executor(self._link_pool, self._link_call, self.link.open)
         self._link_ever_opened = True
+        if self.arming.state_file is not None:  # what safe-stop reopens, whatever the config
+            self.arming.state_file.opened(self.cfg.link)
         self._link_opened_at = self.clock()
         if self._stop_event.is_set():
             return False
@@ -452,6 +455,7 @@ class Daemon:
                              outcome=tr.outcome)
         self.notifier.status(self._status_text())
         if tr.dst is State.APPROACH:
+            self._note(in_control=True)  # before the first thrust: safe-stop must know
             self.controller.reset()
             self._progress.reset()
             self._link_actions(self.arming.begin_approach(self.clock()))
@@ -547,6 +551,8 @@ class Daemon:
             # sends nothing while idle, nothing else would).
             self._post(self._on_link_error, exc)
             return
+        if in_control != self._in_control:
+            self._post(self._note_control, in_control)
         self._in_control = in_control
         if stream:
             self.stats.setpoints += 1
@@ -564,59 +570,42 @@ class Daemon:
             fn()
 
     def _final_stop(self) -> None:
-        """The final words, from the stopping thread itself: the link lock is waited for only
-        briefly (a link call stuck in a write must not keep neutral from being tried)."""
+        """The final words, from the stopping thread itself, through the one stop path
+        (:func:`~dipd.runtime.stop_path.stop_link`): neutral and the release only if dipd had
+        control, the disarm only what dipd armed (every board only dipd drives), confirmed by
+        the far end.  The link lock is waited for only briefly (a link call stuck in a write
+        must not keep neutral from being tried)."""
+        if not self._link_ever_opened:
+            return  # a link that never opened has nothing to be told
         got = self._link_lock.acquire(timeout=STOP_LOCK_WAIT_S)
         try:
-            self._safe_stop()
+            disarm = DISARM in self.arming.at_stop()
+            in_control = (self.link.streams_when_idle or self._in_control or
+                          self.clock() < self._control_until)
+            plan = StopPlan(neutral=in_control, release=in_control and self.link.pilot_arms,
+                            disarm=disarm)
+            report = stop_link(self.link, plan, clock=self.clock)
+            if report.status is not None and self.link.pilot_arms:
+                self.arming.observe(report.status, self.clock())  # a seen disarm: note cleared
+            self.arming.stopped()
+            self._note(in_control=False)
         finally:
             if got:
                 self._link_lock.release()
+        if report.errors:
+            raise LinkError(f"stopping: {report.text()}")
+        if not report.confirmed:  # sent, but the far end did not say so: the journal must
+            log.warning("stopped, unconfirmed: %s", report.text())
+        else:
+            log.info("stopped: %s", report.text())
 
-    def _safe_stop(self) -> None:
-        """The last words to the link: neutral (if we had a say), release the pilot's controls,
-        disarm (only what dipd armed, and every board only dipd drives), close.
+    def _note(self, **fields: Any) -> None:
+        """Update the runtime note (:mod:`dipd.runtime.link_note`), if there is one."""
+        if self.arming.state_file is not None:
+            self.arming.state_file.write(**fields)
 
-        Every step is tried even when one fails; a MAVLink disarm waits for its ACK and for the
-        heartbeat that confirms it, and stays noted for ``dipd safe-stop`` until then.
-        """
-        errors: list[str] = []
-        steps: list[Callable[[], None]] = []
-        opened = self._link_ever_opened  # a link that never opened has nothing to be told
-        disarm = DISARM in self.arming.at_stop() and opened
-        if opened and (self.link.streams_when_idle or self._in_control or
-                       self.clock() < self._control_until or disarm):
-            steps.append(self.link.neutral)
-        if self.link.pilot_arms and opened:
-            steps.append(self.link.release)
-        if disarm:
-            steps.append(self.link.disarm)
-            wait = getattr(self.link, "wait_command", None)
-            if callable(wait):
-                steps.append(lambda: wait(1.0))
-            if self.link.pilot_arms:
-                steps.append(self._confirm_disarm)
-        for step in steps:
-            try:
-                step()
-            except Exception as exc:
-                errors.append(str(exc))
-        try:
-            self.arming.stopped()
-            self.link.close()
-        except Exception as exc:
-            errors.append(str(exc))
-        if errors:
-            raise LinkError(f"{self.link.name}: stopping: {'; '.join(errors)}")
-
-    def _confirm_disarm(self, timeout_s: float = 1.5) -> None:
-        """Wait (bounded) for the heartbeat that shows the vehicle disarmed."""
-        status = wait_disarmed(self.link, timeout_s, self.clock)
-        if status is not None:
-            self.arming.observe(status, self.clock())  # the confirmation clears the note
-        if self.arming.armed_by_dipd:
-            raise LinkError("the disarm was not confirmed by the autopilot's heartbeat "
-                            "(noted for dipd safe-stop)")
+    def _note_control(self, in_control: bool) -> None:
+        self._note(in_control=in_control)
 
     def _link_call_safe(self, fn: Callable[[], None]) -> None:
         """A link call from the event loop's side: a failure is a link fault, never a crash."""

@@ -10,14 +10,15 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dipd.config import Config, ConfigError, ConfigIssue
 from dipd.control.setpoint import NEUTRAL, Setpoint
 from dipd.links.base import ThrusterLink
-from dipd.runtime.daemon import Daemon
-from dipd.runtime.perception import PerceptionWorker
-from dipd.sources.factory import make_camera
-from dipd.telemetry import Fanout, Sink, Telemetry
+
+if TYPE_CHECKING:  # the daemon's parts load only to build one: safe-stop needs the link alone
+    from dipd.runtime.daemon import Daemon
+    from dipd.telemetry import Sink
 
 log = logging.getLogger(__name__)
 
@@ -111,6 +112,11 @@ def check_inputs(cfg: Config) -> None:
 
 def build_daemon(cfg: Config) -> Daemon:
     """Everything :meth:`Daemon.run` needs, in the safe order (see the module docstring)."""
+    from dipd.runtime.daemon import Daemon
+    from dipd.runtime.perception import PerceptionWorker
+    from dipd.sources.factory import make_camera
+    from dipd.telemetry import Fanout, Telemetry
+
     check_inputs(cfg)
     telemetry = Fanout(Telemetry(cfg.telemetry.path or None), make_sinks(cfg))
     worker = PerceptionWorker(cfg)

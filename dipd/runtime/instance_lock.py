@@ -60,10 +60,12 @@ class Device:
         return f"dipd-{_UNSAFE.sub('_', name).strip('_')}.lock"
 
 
-def devices(cfg: Config) -> list[Device]:
-    """The devices ``cfg`` opens; simulated, scripted and file sources and the fake link: none."""
+def devices(cfg: Config, *, link_only: bool = False) -> list[Device]:
+    """The devices ``cfg`` opens; simulated, scripted and file sources and the fake link: none.
+
+    ``link_only``: the thruster link alone (``safe-stop`` opens no camera)."""
     out = []
-    if cfg.camera.source == "v4l2":
+    if cfg.camera.source == "v4l2" and not link_only:
         out.append(Device("camera", cfg.camera.device, "camera.device"))
     link = cfg.link
     if link.type == "serial":
@@ -161,11 +163,12 @@ class DeviceLock:
 
 
 @contextlib.contextmanager
-def hold_devices(cfg: Config, directory: Path | None = None) -> Iterator[list[DeviceLock]]:
+def hold_devices(cfg: Config, directory: Path | None = None, *,
+                 link_only: bool = False) -> Iterator[list[DeviceLock]]:
     """Hold a lock on every device ``cfg`` opens for the ``with`` block; all or none."""
     locks: list[DeviceLock] = []
     try:
-        for device in devices(cfg):
+        for device in devices(cfg, link_only=link_only):
             lock = DeviceLock(device, directory)
             if lock.acquire():
                 locks.append(lock)
