@@ -118,6 +118,8 @@ def stop_link(link: ThrusterLink, plan: StopPlan, *, clock: Callable[[], float] 
         return clock()
 
     if not plan.empty:
+        # What is already waiting predates the stop: taken now, it cannot pass for an answer.
+        step("poll", lambda: link.poll(clock()))
         since = last_sent = send()
         last_sent_real = time.monotonic()
         while True:
