@@ -260,3 +260,65 @@ def test_an_unwritable_state_file_is_logged_not_raised(tmp_path: Path, caplog) -
     sf.write(armed_by_dipd=True, link="mavlink")
     sf.write(armed_by_dipd=False, link="mavlink")
     assert caplog.text.count("cannot write the link state file") == 1
+
+
+# ---------------------------------------------------------------- the pilot's word lasts (16)
+
+
+def test_a_pilot_disarm_outlasts_a_restart_until_the_pilot_arms_again(tmp_path: Path) -> None:
+    """Was: kept in one process only; after Restart=on-failure dipd armed the vehicle again."""
+    c = dataclasses.replace(cfg(arm=True), state_file=str(tmp_path / "link-state.json"))
+    first = Arming(c, pilot_arms=True, state_file=StateFile.from_config(c))
+    first.observe(status(armed=True), 0.0)
+    first.observe(status(armed=False), 1.0)  # the pilot disarms; then the daemon dies
+    again = Arming(c, pilot_arms=True, state_file=StateFile.from_config(c))  # the restart
+    again.observe(status(armed=False), 10.0)
+    verdict = again.ready_for_mission()
+    assert not verdict.ok and "disarmed by the pilot" in verdict.reason
+    assert again.begin_approach(10.0) == []  # never an ARM
+    again.end_approach()
+    again.observe(status(armed=True), 20.0)  # the pilot arms: the word is lifted, on disk too
+    third = Arming(c, pilot_arms=True, state_file=StateFile.from_config(c))
+    third.observe(status(armed=False), 30.0)
+    assert third.ready_for_mission().ok
+
+
+@pytest.mark.parametrize("takeover", ["sticks", "mode"])
+def test_a_takeover_of_a_vehicle_dipd_armed_never_leads_to_a_disarm(takeover: str) -> None:
+    """Was: the approach's end disarmed the vehicle under the pilot's hands."""
+    a = Arming(cfg(arm=True), pilot_arms=True)
+    a.observe(status(armed=False), 0.0)
+    assert a.begin_approach(0.0) == [ARM]
+    a.observe(status(armed=True, command=accepted(True)), 0.5)
+    assert a.armed_by_dipd
+    seen = status(pilot_age=0.0) if takeover == "sticks" else status(mode=2)  # ALT_HOLD
+    assert a.observe(seen, 2.0) is not None
+    assert a.end_approach() == []
+    assert not a.armed_by_dipd and a.on_reconnect() == [] and a.at_stop() == []
+
+
+def test_a_lost_disarm_is_not_retried_on_a_vehicle_the_pilot_flies_since() -> None:
+    a = Arming(cfg(arm=True), pilot_arms=True)
+    a.observe(status(armed=False), 0.0)
+    a.begin_approach(0.0)
+    a.observe(status(armed=True, command=accepted(True)), 0.5)
+    assert a.end_approach() == [DISARM]  # ... lost to a link fault: still armed
+    a.observe(status(armed=True), 3.0)
+    assert a.observe(status(armed=True, pilot_age=0.0), 4.0) is not None  # the pilot flies it
+    assert a.on_reconnect() == [] and a.at_stop() == []
+
+
+@pytest.mark.parametrize("what", ["sticks", "mode"])
+def test_pilot_input_or_a_mode_change_outside_an_approach_holds_missions_off(what: str) -> None:
+    """Was: with the pilot on the sticks and no earlier takeover a mission started, and a mode
+    change outside APPROACH did not count."""
+    a = Arming(cfg(pilot_holdoff_s=10.0), pilot_arms=True)
+    a.observe(status(), 0.0)
+    assert a.ready_for_mission().ok
+    seen = status(pilot_age=0.0) if what == "sticks" else status(mode=STABILIZE)
+    assert a.observe(seen, 1.0) is not None  # the daemon ends a TARGET stage on this
+    assert not a.ready_for_mission().ok and a.pilot_active()
+    a.observe(status(mode=seen.mode, pilot_age=None if what == "mode" else 9.0), 10.0)
+    assert not a.ready_for_mission().ok and not a.pilot_active()
+    a.observe(status(mode=seen.mode, pilot_age=None if what == "mode" else 10.5), 11.5)
+    assert a.ready_for_mission().ok

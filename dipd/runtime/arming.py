@@ -40,6 +40,8 @@ log = logging.getLogger(__name__)
 ARM_WAIT_S = 3.0
 ARM = "arm"
 DISARM = "disarm"
+#: Pilot input this recent means hands on the sticks: dipd sends no neutral override then.
+PILOT_HANDS_S = 1.0
 
 _MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 7: "CIRCLE",
           9: "SURFACE", 16: "POSHOLD", 19: "MANUAL", 20: "MOTORDETECT", 21: "SURFTRAK"}
@@ -82,8 +84,13 @@ class Arming:
         self._was_armed_in_approach = False
         self._last_armed: bool | None = None  # the previous heartbeat's word
         self._disarming = False  # dipd asked for the disarm now in progress
-        self._pilot_disarmed = False  # disarmed by someone else: dipd never arms it again
-        self._pilot_t: float | None = None  # the pilot's last takeover or input after one
+        # Disarmed by someone else: dipd never arms it again, in this process or the next (the
+        # word is kept in the runtime note until a heartbeat shows the vehicle armed again).
+        noted = state_file.data.get("pilot_disarmed") if state_file is not None else None
+        self._pilot_disarmed = pilot_arms and noted is True
+        self._pilot_t: float | None = None  # the pilot's last input, mode change or takeover
+        self._last_mode: int | None = None  # the previous heartbeat's mode
+        self._taken = False  # this approach was taken over: its end disarms nothing
 
     # ------------------------------------------------------------------ inputs
 
@@ -99,25 +106,43 @@ class Arming:
             self._arm_asked_t = None
             self._set_armed_by_dipd(True)  # accepted and seen: now it is ours to disarm
         if self._last_armed is True and armed is False and not self._disarming:
-            self._pilot_disarmed = True  # not dipd's doing: the human said no
+            self._set_pilot_disarmed(True)  # not dipd's doing: the human said no
         if armed is True:
-            self._pilot_disarmed = False
+            self._set_pilot_disarmed(False)  # somebody armed it: the word is lifted
         if armed is not None:
             self._last_armed = armed
         if self.armed_by_dipd and armed is False:
             self._set_armed_by_dipd(False)  # the heartbeat confirms the disarm (whoever did it)
         if armed is False:
             self._disarming = False
+        mode_was, self._last_mode = self._last_mode, status.mode
         if not self._approach:
-            age = status.pilot_input_age_s
-            if self._pilot_t is not None and age is not None:
-                self._pilot_t = max(self._pilot_t, now - age)  # still flying: hold off longer
-            return None
+            return self._pilot_outside_approach(status, now, mode_was)
         if armed is True:
             self._was_armed_in_approach = True
         reason = self._pilot_took_over(status, now)
         if reason is not None:
             self._pilot_t = now
+            self._taken = True
+        return reason
+
+    def _pilot_outside_approach(self, status: LinkStatus, now: float,
+                                mode_was: int | None) -> str | None:
+        """Pilot input or a mode change in any other state: a reason (the daemon ends whatever
+        mission is under way) and the hold-off restarts; a vehicle the pilot flies after an
+        approach is the pilot's, even if a disarm of dipd's went missing."""
+        reason = None
+        age = status.pilot_input_age_s
+        if age is not None and (self._pilot_t is None or now - age > self._pilot_t + 1e-6):
+            self._pilot_t = now - age
+            reason = "pilot input on the ground station's controls"
+        if status.mode is not None and mode_was is not None and status.mode != mode_was:
+            self._pilot_t = now
+            reason = f"the pilot changed mode ({mode_name(mode_was)} → {mode_name(status.mode)})"
+        if reason is not None and self.armed_by_dipd:
+            log.info("the pilot flies the vehicle dipd armed (%s): it is the pilot's now, "
+                     "dipd will not disarm it", reason)
+            self._set_armed_by_dipd(False)
         return reason
 
     def _pilot_took_over(self, status: LinkStatus, now: float) -> str | None:
@@ -210,10 +235,23 @@ class Arming:
         return []
 
     def end_approach(self) -> list[str]:
-        """Leaving APPROACH: ``disarm`` only what dipd armed (and every dipd-only board)."""
+        """Leaving APPROACH: ``disarm`` only what dipd armed (and every dipd-only board), and
+        nothing after a takeover: the pilot has the vehicle, armed as it is."""
         self._approach = False
         self._arm_asked_t = None
+        if self._taken:
+            self._taken = False
+            if self.armed_by_dipd:
+                log.info("the pilot took over the vehicle dipd armed: it stays armed")
+                self._set_armed_by_dipd(False)
+            return []
         return self._disarm_if_ours()
+
+    def pilot_active(self) -> bool:
+        """The pilot touched the controls within :data:`PILOT_HANDS_S`: no neutral override
+        may go out now (it would hold the pilot's sticks at 1500)."""
+        return self.pilot_arms and self._pilot_t is not None and \
+            self._status_t - self._pilot_t <= PILOT_HANDS_S
 
     def on_reconnect(self) -> list[str]:
         """A new connection: a disarm that may have been lost is sent again (outside APPROACH)."""
@@ -248,6 +286,12 @@ class Arming:
         if value != self.armed_by_dipd:
             self.armed_by_dipd = value
             self._note()
+
+    def _set_pilot_disarmed(self, value: bool) -> None:
+        if value != self._pilot_disarmed:
+            self._pilot_disarmed = value
+            if self.state_file is not None:
+                self.state_file.write(pilot_disarmed=value)
 
     def _note(self) -> None:
         if self.state_file is not None and self.pilot_arms:

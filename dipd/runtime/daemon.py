@@ -166,6 +166,7 @@ class Daemon:
                              state_file=StateFile.from_config(cfg.link))
         self._waiting = ""  # why no mission may start now ("" = it may); logged on change
         self._in_control = False  # the stream thread's view: a non-streaming link is ours
+        self._pilot_hands = False  # the pilot's hands on the sticks now (Arming.pilot_active)
         self._frozen = FrozenFrames(cfg.watchdog.frozen_frame_diff)
         self._frozen_tripped = False
         self._progress = ProgressMonitor(cfg.control)
@@ -540,8 +541,10 @@ class Daemon:
                     self.link.send(sp)
                 elif release:
                     # Neutral, then the channels back to the pilot: without a radio ArduSub
-                    # keeps a released channel's last value (measured on its SITL).
-                    self.link.neutral()
+                    # keeps a released channel's last value (measured on its SITL).  Not with
+                    # the pilot's hands on the sticks: a 1500 would hold them.
+                    if not self._pilot_hands:
+                        self.link.neutral()
                     self.link.release()
                 sent = self.clock()
                 status = self.link.poll(sent)
@@ -582,8 +585,8 @@ class Daemon:
             disarm = DISARM in self.arming.at_stop()
             in_control = (self.link.streams_when_idle or self._in_control or
                           self.clock() < self._control_until)
-            plan = StopPlan(neutral=in_control, release=in_control and self.link.pilot_arms,
-                            disarm=disarm)
+            plan = StopPlan(neutral=in_control and not self.arming.pilot_active(),
+                            release=in_control and self.link.pilot_arms, disarm=disarm)
             report = stop_link(self.link, plan, clock=self.clock)
             if report.status is not None and self.link.pilot_arms:
                 self.arming.observe(report.status, self.clock())  # a seen disarm: note cleared
@@ -644,12 +647,15 @@ class Daemon:
             self.stats.link_dropped = status.dropped
         timeout = self.cfg.link.health_timeout_ms / 1e3
         taken = self.arming.observe(status, now)
-        if taken is not None and self.mission.state is State.APPROACH:
-            self._setpoint = NEUTRAL
-            log.warning("the pilot wins: %s; overrides released, IDLE", taken)
-            tr = self.mission.reset(f"pilot: {taken}", now, outcome="pilot")
-            if tr is not None:
-                self._record(tr)
+        if taken is not None:  # the pilot's word, in any state: no override, no mission
+            self._control_until = 0.0  # a neutral tail ends at once: the channels go back
+            if self.mission.state is not State.IDLE:
+                self._setpoint = NEUTRAL
+                log.warning("the pilot wins: %s; overrides released, IDLE", taken)
+                tr = self.mission.reset(f"pilot: {taken}", now, outcome="pilot")
+                if tr is not None:
+                    self._record(tr)
+        self._pilot_hands = self.arming.pilot_active()
         board = status.detail.get("board")
         if isinstance(board, dict) and board.get("timed_out") and \
                 self.mission.state is State.APPROACH:

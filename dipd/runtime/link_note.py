@@ -77,7 +77,8 @@ class StateFile:
 
     def opened(self, link: LinkConfig) -> None:
         """The daemon opened ``link``: what ``safe-stop`` reopens after it, whatever the config."""
-        self.write(link=link.type, link_config=dataclasses.asdict(link), in_control=False)
+        self.write(link=link.type, link_config=dataclasses.asdict(link), in_control=False,
+                   armed_by_dipd=False)  # an earlier run's note: the pilot's vehicle since
 
 
 def link_config_of(note: dict[str, Any]) -> LinkConfig | None:
