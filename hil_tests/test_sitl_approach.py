@@ -277,3 +277,53 @@ def test_lost_topside_is_not_masked_by_dipds_overrides(rig: Rig, vehicle: Sitl) 
     finally:
         gcs.heartbeat = True
     assert dipd.stop() == 0
+
+
+def test_pilot_takeover_of_a_dipd_armed_vehicle_leaves_it_armed(rig: Rig,
+                                                                 vehicle: Sitl) -> None:
+    """Issue 16, defect 4: was ARM, then DISARM under the pilot's hands.  dipd armed the
+    vehicle; the pilot takes over with a mode change: it stays armed, also through dipd's stop."""
+    gcs = vehicle.gcs
+    assert gcs is not None
+    dipd = thrusting_approach(rig, vehicle, arm=True)
+    t_mode = time.monotonic()
+    gcs.set_mode(STABILIZE)
+    ended = wait_until(lambda: transition(dipd, lambda t: t["src"] == "APPROACH"
+                                          and t["t"] >= t_mode), 3.0,
+                       "the approach to end on the mode change")
+    assert ended["outcome"] == "pilot", ended
+    time.sleep(WATCH_S)
+    assert dipd.stop() == 0
+    time.sleep(HEARTBEAT_S + MARGIN_S)
+    beats = gcs.beats_between(t_mode)
+    assert beats and all(b.armed for b in beats), "dipd disarmed the vehicle the pilot took"
+
+
+def test_pilot_disarm_then_a_restart_with_arm_enabled_never_arms_again(
+        rig: Rig, vehicle: Sitl) -> None:
+    """Issue 16, defect 5: the pilot's disarm was forgotten by the next process
+    (``Restart=on-failure``), which armed the vehicle for the next pointing gesture."""
+    gcs = vehicle.gcs
+    assert gcs is not None
+    env = {"RUNTIME_DIRECTORY": str(rig.tmp / "run")}  # kept across restarts by the unit
+    # A short hold-off, so that only the pilot's disarm can keep the restart from arming.
+    cfg = dipd_config(rig, vehicle, rig.write_script(endless()), arm=True,
+                      link={"mavlink": {"pilot_holdoff_s": 0.5}})
+    dipd = rig.start_dipd(cfg, env=env)
+    t_app = approach_start(dipd)
+    wait_until(lambda: any(thrusting(s) for s in gcs.servo_between(t_app)), 10.0,
+               "thrust at the motors")
+    t_dis = gcs.disarm()
+    wait_until(lambda: transition(dipd, lambda t: t["src"] == "APPROACH"), 3.0,
+               "the approach to end on the pilot's disarm")
+    dipd.proc.signal(signal.SIGKILL)  # a crash; systemd restarts the service
+    dipd.proc.wait(5.0)
+    again = rig.start_dipd(cfg, env=env, name="dipd-restarted")
+    t_restart = time.monotonic()
+    again.wait_record(lambda r: r.get("kind") == "waiting" and "disarmed by the pilot" in
+                      r["reason"], 25.0, "the restarted dipd waiting for the pilot to arm")
+    time.sleep(max(WATCH_S, t_restart + 8.0 - time.monotonic()))  # gesture, hold-off: long over
+    again.assert_alive()
+    assert not any(b.armed for b in gcs.beats_between(t_dis)), "the restart re-armed it"
+    assert not transition(again, lambda t: t["dst"] == "APPROACH")
+    assert again.stop() == 0
