@@ -665,3 +665,56 @@ def test_systemd_pings_stop_when_the_capture_loop_really_hangs(worker_factory,
     frame_timeout = cfg.watchdog.frame_timeout_ms / 1e3
     late = [round(t - hung_at, 2) for t in pings.times if t > hung_at + frame_timeout + 1.0]
     assert not late, f"pinged {late} s after the capture loop hung"
+
+
+class _SlowToOpen(FakeLink):
+    """A board whose reopen blocks (a TCP peer that drops the SYN, a USB adapter re-enumerating)."""
+
+    open_delay_s = 0.0
+    opening = False
+
+    def open(self) -> None:
+        self.opening = True
+        try:
+            time.sleep(self.open_delay_s)
+            super().open()
+        finally:
+            self.opening = False
+
+
+@pytest.mark.timeout(60)
+def test_a_reconnect_that_blocks_in_open_never_stalls_the_stream(worker_factory,
+                                                                  tmp_path) -> None:
+    """Was: the reconnect held the link lock across ``open()`` (about 5 s for a ``tcp:``
+    autopilot), the stream waited on it and the systemd watchdog pings stopped."""
+    cfg = sim_config(missions=0)
+    link = _SlowToOpen(cfg.link)
+    cam = make_camera(cfg.camera, thrust=link.current_setpoint)
+    daemon = Daemon(cfg, cam, link, worker=worker_factory(cfg), telemetry=Telemetry(None))
+    stale: list[float] = []
+
+    async def go() -> int:
+        async def script() -> None:
+            while not daemon._link_ok:
+                await asyncio.sleep(0.02)
+            link.open_delay_s = 1.5
+            link.silent = True  # the board goes quiet: the daemon reconnects
+            while not link.opening:
+                await asyncio.sleep(0.01)
+            link.silent = False
+            while link.opening:
+                stale.append(time.monotonic() - daemon._last_tick)
+                await asyncio.sleep(0.02)
+            while not daemon._link_ok:
+                await asyncio.sleep(0.02)
+            daemon.request_stop("test done")
+
+        task = asyncio.get_running_loop().create_task(script())
+        code = await daemon.run()
+        task.cancel()
+        return code
+
+    assert asyncio.run(go()) == 0
+    assert daemon.stop_reason == "test done" and daemon.stats.link_reconnects >= 1
+    assert len(stale) > 20 and max(stale) < 0.2, max(stale)  # ticking all through the open
+    assert_ends_neutral_then_disarm(link)

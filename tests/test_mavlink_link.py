@@ -31,6 +31,7 @@ from dipd.emulators.autopilot import AutopilotSim, AutopilotSimConfig
 from dipd.links.base import LinkError, LinkStatus
 from dipd.links.mavlink import (
     CHANNEL_IGNORE,
+    TCP_CONNECT_S,
     MavlinkLink,
     override_values,
     pwm_for,
@@ -526,3 +527,43 @@ def test_a_failed_write_marks_the_link_down_until_it_is_reopened(rig) -> None:
     assert not s.connected, "health must not flap back while the device is broken"
     with pytest.raises(LinkError, match="down after an I/O error"):
         r.link.send(Setpoint())
+
+
+def test_a_tcp_open_against_a_peer_that_stalls_is_bounded() -> None:
+    """Was: pymavlink retried inside ``open()`` (about 5 s against a refusing peer; a peer that
+    drops the SYN blocks for the kernel's connect timeout), holding up the reconnect."""
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(0)
+    port = srv.getsockname()[1]
+    fill = []
+    for _ in range(3):  # a full accept queue: the kernel drops further SYNs, connect() stalls
+        c = socket.socket()
+        c.setblocking(False)
+        with contextlib.suppress(BlockingIOError):
+            c.connect(("127.0.0.1", port))
+        fill.append(c)
+    link = MavlinkLink(LinkConfig(type="mavlink", mavlink=MavlinkLinkConfig(
+        port=f"tcp:127.0.0.1:{port}")))
+    outcome: list[BaseException | None] = []
+
+    def try_open() -> None:
+        try:
+            link.open()
+            outcome.append(None)
+        except BaseException as exc:
+            outcome.append(exc)
+
+    t0 = time.monotonic()
+    opener = threading.Thread(target=try_open, daemon=True)
+    opener.start()
+    opener.join(TCP_CONNECT_S + 2.0)
+    took = time.monotonic() - t0
+    for c in [*fill, srv]:
+        c.close()
+    assert outcome, f"open() still blocked after {took:.1f} s"
+    assert isinstance(outcome[0], LinkError) and "cannot connect" in str(outcome[0])
+    assert took < TCP_CONNECT_S + 0.5

@@ -44,6 +44,7 @@ from __future__ import annotations
 import contextlib
 import os
 import select
+import socket
 import stat
 import threading
 import time
@@ -76,6 +77,8 @@ RX_BUDGET = 16384  # bytes parsed by the reader thread before it yields the GIL
 _RX_WAIT_S = 0.02  # the reader's longest wait for bytes (bounds how fast it notices a close)
 TCP_LINGER_S = 0.2  # reading before a TCP close, so the last words are taken (see close)
 MANUAL_CONTROL_FULL = 1000  # MANUAL_CONTROL axes are −1000..1000 (z: 0..1000, 500 = neutral)
+#: The longest a ``tcp:`` open may take: one connect attempt (the daemon's backoff retries).
+TCP_CONNECT_S = 1.0
 
 
 def pwm_for(cmd: float, neutral: int, pwm_range: int, sign: int = 1) -> int:
@@ -122,6 +125,33 @@ def is_pilot_input(msg: Any, threshold: float) -> bool:
     z_off = msg.z - MANUAL_CONTROL_FULL / 2  # ArduSub's throttle: 0..1000, 500 holds depth
     return (max(abs(msg.x), abs(msg.y), abs(msg.r), abs(z_off)) > limit
             or bool(getattr(msg, "buttons", 0)) or bool(getattr(msg, "buttons2", 0)))
+
+
+class _BoundedTcp(mavutil.mavtcp):
+    """mavutil's TCP client with one connect attempt, bounded by :data:`TCP_CONNECT_S`.
+
+    mavutil's own retries sleep a second each inside ``open()`` (about 5 s against a peer that
+    refuses), and a peer that drops the SYN blocks the connect for the kernel's timeout
+    (minutes): a reconnect must not hang the link's thread that long.
+    """
+
+    def do_connect(self) -> None:
+        try:
+            self.port = socket.create_connection(self.destination_addr, timeout=TCP_CONNECT_S)
+        except OSError as exc:
+            raise LinkError(f"mavlink tcp:{self.destination_addr[0]}:{self.destination_addr[1]}: "
+                            f"cannot connect within {TCP_CONNECT_S:g} s: {exc}") from exc
+        self.port.setblocking(False)
+        self.port.set_inheritable(False)
+        self.port.setsockopt(socket.SOL_TCP, socket.TCP_NODELAY, 1)
+
+
+def connect_bounded(device: str, **kw: Any) -> Any:
+    """``mavutil.mavlink_connection``, except that a ``tcp:`` open is bounded (see above)."""
+    if device.startswith("tcp:"):
+        return _BoundedTcp(device[len("tcp:"):], source_system=kw.get("source_system", 255),
+                           source_component=kw.get("source_component", 0))
+    return mavutil.mavlink_connection(device, **kw)
 
 
 @dataclass
@@ -189,7 +219,7 @@ class MavlinkLink(ThrusterLink):
         *,
         override_system_id: int | None = None,
         clock: Callable[[], float] = time.monotonic,
-        connect: Callable[..., Any] = mavutil.mavlink_connection,
+        connect: Callable[..., Any] = connect_bounded,
     ) -> None:
         self.cfg = cfg
         self.m = cfg.mavlink

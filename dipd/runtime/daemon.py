@@ -67,6 +67,7 @@ STATS_WINDOW = 20_000
 NEUTRAL_TAIL_S = 1.0
 RECONNECT_MAX_S = 5.0
 STOP_LOCK_WAIT_S = 0.5  # the final neutral does not wait longer for a stuck link call
+REOPEN_WAIT_S = 3.0  # nor longer for a reconnect's open (each link bounds its own open)
 SIGNALS = ("SIGTERM", "SIGINT", "SIGHUP", "SIGQUIT")  # SIGHUP: the SSH session dropped
 
 
@@ -174,6 +175,9 @@ class Daemon:
         self._link_ever_opened = False
         self._stopping = False
         self._reconnecting = False
+        self._link_closed = False  # a reconnect has the link: the stream sends nothing
+        self._reopened = threading.Event()  # no reconnect in progress
+        self._reopened.set()
         self._reconnect_delay = cfg.link.reconnect_backoff_s
         self._link_opened_at = clock()
         self._link_alarm = False  # a "link silent" episode has been declared and logged
@@ -537,6 +541,9 @@ class Daemon:
         release = self._in_control and not in_control and not self.link.streams_when_idle
         try:
             with self._link_lock:
+                if self._link_closed:  # a reconnect is opening it: tick on, touch nothing
+                    self._post(self._check_link, LinkStatus(connected=False), now)
+                    return
                 if stream:
                     self.link.send(sp)
                 elif release:
@@ -580,6 +587,9 @@ class Daemon:
         must not keep neutral from being tried)."""
         if not self._link_ever_opened:
             return  # a link that never opened has nothing to be told
+        if not self._reopened.wait(REOPEN_WAIT_S):
+            log.warning("link %s: still reopening after %.1f s; stopping it anyway",
+                        self.link.name, REOPEN_WAIT_S)
         got = self._link_lock.acquire(timeout=STOP_LOCK_WAIT_S)
         try:
             disarm = DISARM in self.arming.at_stop()
@@ -713,13 +723,24 @@ class Daemon:
         self._link_actions(self.arming.on_reconnect())
 
     def _reconnect_link(self) -> None:
-        with self._link_lock:
+        """Close and reopen the link, on the link's own thread, never holding the link lock
+        across the close or the open: both may block (a TCP peer that drops the SYN, a reader
+        thread that lingers; each link bounds its own), and the stream keeps ticking
+        (neutral, nothing sent) meanwhile instead of starving the watchdogs."""
+        self._reopened.clear()
+        try:
+            with self._link_lock:
+                self._link_closed = True  # from now on the stream leaves the link alone
             with contextlib.suppress(Exception):
                 self.link.close()
             self.stats.link_reconnects += 1
             self.link.open()
-            if self.link.streams_when_idle:
-                self.link.neutral()
+            with self._link_lock:
+                self._link_closed = False
+                if self.link.streams_when_idle:
+                    self.link.neutral()
+        finally:
+            self._reopened.set()
         log.info("link %s reopened", self.link.name)
 
     async def _watchdog_loop(self) -> None:
@@ -769,8 +790,8 @@ class Daemon:
     def _check_stream(self, now: float) -> None:
         """A setpoint stream that died or stopped ticking is a fault (the far end's failsafe
         would otherwise be the only thing left)."""
-        if not self._running.is_set() or self._reconnecting:
-            return  # a reconnect holds the link lock: the stream waits for it, by design
+        if not self._running.is_set():
+            return
         stream = next((t for t in self._threads if t.name == "dipd-stream"), None)
         if stream is not None and not stream.is_alive():
             raise RuntimeError("the setpoint stream thread is gone")
