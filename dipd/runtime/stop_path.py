@@ -108,13 +108,15 @@ def stop_link(link: ThrusterLink, plan: StopPlan, *, clock: Callable[[], float] 
             errors.setdefault(f"{what}: {exc}")
 
     def send() -> float:
+        # The report is asked for first: a board answers a DISARM with a STATUS anyway, and
+        # its answer to the HEARTBEAT gives a new session the numbering (docs/protocol.md §3).
+        step("report", link.request_report)
         if plan.neutral:
             step("neutral", link.neutral)
         if plan.release:
             step("release", link.release)
         if plan.disarm:
             step("disarm", link.disarm)
-        step("report", link.request_report)
         return clock()
 
     if not plan.empty:
