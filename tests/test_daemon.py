@@ -79,10 +79,15 @@ def test_simulated_mission_arrives_and_ends_neutral(worker_factory, tmp_path) ->
     assert states == [State.IDLE, State.POINTING, State.POSE, State.TARGET, State.APPROACH,
                       State.IDLE]
     assert daemon.stats.outcomes == ["arrived"]
-    # Streamed at the configured rate the whole time (±15 % on a loaded machine).
+    # Streamed at the configured rate the whole time (±15 % on a loaded machine), plus the
+    # early sends of new observations: never more than twice the rate in all.
+    sends = list(daemon.stats.send_times)
+    assert (len(sends) - 1) / (sends[-1] - sends[0]) == pytest.approx(cfg.link.rate_hz,
+                                                                      rel=0.15)
     sps = setpoint_events(link)
     span = sps[-1].t - sps[0].t
-    assert len(sps) / span == pytest.approx(cfg.link.rate_hz, rel=0.15)
+    assert cfg.link.rate_hz * 0.85 < len(sps) / span <= 2 * cfg.link.rate_hz
+    assert daemon.stats.early_setpoints > 0  # observations did not wait for the tick
     # Ends in neutral, then disarm: the last setpoint before the final disarm asked for zero.
     assert_ends_neutral_then_disarm(link)
     # Yaw turns toward the target: while approaching, target right of centre → yaw > 0.
@@ -186,7 +191,7 @@ def test_stale_observation_is_never_used(worker_factory, tmp_path) -> None:
     cfg = sim_config()
     daemon, _link = make_daemon(cfg, worker_factory, tmp_path)
     daemon.mission.state = State.APPROACH
-    daemon._link_ok = True
+    daemon.supervisor.ok = True
     daemon._setpoint = dataclasses.replace(NEUTRAL, surge=0.3)  # type: ignore[misc]
     daemon._setpoint_frame_t = 100.0
     deadline = cfg.watchdog.perception_deadline_ms / 1e3
@@ -274,7 +279,7 @@ def test_unplugged_board_mid_approach_reconnects_instead_of_crashing(worker_fact
             link.unplug()
             await asyncio.sleep(2.0)
             link.plug()
-            while daemon.stats.link_reconnects == 0 or not daemon._link_ok:
+            while daemon.stats.link_reconnects == 0 or not daemon.supervisor.ok:
                 await asyncio.sleep(0.05)
             await asyncio.sleep(0.5)
             daemon.request_stop("test done")
@@ -388,11 +393,11 @@ def test_a_failed_hand_back_to_the_pilot_is_tried_again(worker_factory) -> None:
     link.open()
     daemon = Daemon(cfg, make_camera(cfg.camera), link, worker=worker_factory(cfg),
                     telemetry=Telemetry(None))
-    daemon._in_control = True  # an approach has just ended and its neutral tail is over
+    daemon.stream.in_control = True  # an approach has just ended and its neutral tail is over
     daemon._control_until = 0.0
     period = 1.0 / cfg.link.rate_hz
     for k in range(3):
-        daemon._tick(100.0 + k * period, 100.0 + k * period)
+        daemon.stream.tick(100.0 + k * period, 100.0 + k * period)
     assert link.releases == [False, True]  # tried again on the next tick, then never again
     assert link.outputs_at_release == [(0, 0, 0)]  # neutral went out before the release
 
@@ -695,7 +700,7 @@ def test_a_reconnect_that_blocks_in_open_never_stalls_the_stream(worker_factory,
 
     async def go() -> int:
         async def script() -> None:
-            while not daemon._link_ok:
+            while not daemon.supervisor.ok:
                 await asyncio.sleep(0.02)
             link.open_delay_s = 1.5
             link.silent = True  # the board goes quiet: the daemon reconnects
@@ -703,9 +708,9 @@ def test_a_reconnect_that_blocks_in_open_never_stalls_the_stream(worker_factory,
                 await asyncio.sleep(0.01)
             link.silent = False
             while link.opening:
-                stale.append(time.monotonic() - daemon._last_tick)
+                stale.append(time.monotonic() - daemon.stream.last_tick)
                 await asyncio.sleep(0.02)
-            while not daemon._link_ok:
+            while not daemon.supervisor.ok:
                 await asyncio.sleep(0.02)
             daemon.request_stop("test done")
 

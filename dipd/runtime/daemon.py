@@ -33,9 +33,7 @@ import signal
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -46,10 +44,13 @@ from dipd.control.setpoint import NEUTRAL, Setpoint
 from dipd.links.base import LinkError, LinkStatus, ThrusterLink
 from dipd.runtime.arming import ARM, DISARM, Arming, StateFile
 from dipd.runtime.frozen import FrozenFrames
+from dipd.runtime.link_supervisor import LinkSupervisor
 from dipd.runtime.mission import Mission, State, Transition
 from dipd.runtime.notify import Notifier
 from dipd.runtime.perception import PerceptionWorker, WorkResult
 from dipd.runtime.progress import ProgressMonitor
+from dipd.runtime.setpoint_stream import Command, SetpointStream, StreamHooks
+from dipd.runtime.stats import Stats
 from dipd.runtime.stop_path import StopPlan, stop_link
 from dipd.sources.camera import CameraError, CameraSource, EndOfStream, Reopener
 from dipd.telemetry import Fanout, Telemetry, transition_text
@@ -61,11 +62,9 @@ EXIT_FAULT = 1
 # Python's default GIL switch interval (5 ms) would let a perception thread delay the setpoint
 # stream by that much; 0.5 ms keeps the stream's jitter well under its 5 ms budget.
 SWITCH_INTERVAL_S = 0.0005
-STATS_WINDOW = 20_000
 # After leaving APPROACH, a link that does not stream when idle (MAVLink) keeps sending neutral
 # this long before it falls silent and hands control back.
 NEUTRAL_TAIL_S = 1.0
-RECONNECT_MAX_S = 5.0
 STOP_LOCK_WAIT_S = 0.5  # the final neutral does not wait longer for a stuck link call
 REOPEN_WAIT_S = 3.0  # nor longer for a reconnect's open (each link bounds its own open)
 SIGNALS = ("SIGTERM", "SIGINT", "SIGHUP", "SIGQUIT")  # SIGHUP: the SSH session dropped
@@ -100,30 +99,6 @@ class LatestSlot:
             self._cond.notify_all()
 
 
-@dataclass
-class Stats:
-    """Counters for the summary, telemetry and ``dipd bench --daemon``."""
-
-    frames: int = 0
-    processed: int = 0
-    setpoints: int = 0
-    overruns: int = 0
-    camera_reopens: int = 0
-    link_reconnects: int = 0
-    frame_watchdog_trips: int = 0
-    frozen_trips: int = 0
-    link_dropped: int = 0  # malformed/corrupt/replayed messages from the board, discarded
-    stale_observations: int = 0
-    # Bounded: a daemon runs for days; the last STATS_WINDOW samples are plenty for percentiles.
-    transitions: deque[Transition] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
-    tick_lateness_ms: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
-    send_times: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
-    frame_to_setpoint_ms: deque[float] = field(
-        default_factory=lambda: deque(maxlen=STATS_WINDOW)
-    )
-    outcomes: list[str] = field(default_factory=list)
-
-
 class Daemon:
     """Runs one vehicle: camera → perception → mission → control → link."""
 
@@ -154,10 +129,8 @@ class Daemon:
         self._running = threading.Event()
         self._setpoint: Setpoint = NEUTRAL
         self._setpoint_frame_t: float | None = None  # capture time of the observation behind it
-        self._setpoint_fresh = False  # not yet sent since the observation behind it
         self._last_frame_t: float | None = None
         self._last_frame_wall: float = clock()
-        self._last_tick: float = clock()
         self._frame_watchdog_tripped = False
         self._end_of_stream = False
         self._link_pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="dipd-link")
@@ -166,7 +139,6 @@ class Daemon:
         self.arming = Arming(cfg.link, pilot_arms=link.pilot_arms,
                              state_file=StateFile.from_config(cfg.link))
         self._waiting = ""  # why no mission may start now ("" = it may); logged on change
-        self._in_control = False  # the stream thread's view: a non-streaming link is ours
         self._pilot_hands = False  # the pilot's hands on the sticks now (Arming.pilot_active)
         self._frozen = FrozenFrames(cfg.watchdog.frozen_frame_diff)
         self._frozen_tripped = False
@@ -174,20 +146,23 @@ class Daemon:
         self._capture_beat = clock()  # the capture loop's last turn (also while it waits)
         self._link_ever_opened = False
         self._stopping = False
-        self._reconnecting = False
-        self._link_closed = False  # a reconnect has the link: the stream sends nothing
         self._reopened = threading.Event()  # no reconnect in progress
         self._reopened.set()
-        self._reconnect_delay = cfg.link.reconnect_backoff_s
-        self._link_opened_at = clock()
-        self._link_alarm = False  # a "link silent" episode has been declared and logged
         self._control_until = 0.0  # a non-streaming link sends until then (neutral tail)
         self._last_processed = clock()
         self._last_link_record = 0.0
         self._link_lock = threading.Lock()
         self._threads: list[threading.Thread] = []
-        self._link_ok = False  # healthy: the board has answered recently (nothing heard: no)
-        self._link_silent_since: float | None = None
+        self.supervisor = LinkSupervisor(cfg.link, clock())
+        self.stream = SetpointStream(
+            link, self._link_lock, cfg.link.rate_hz, StreamHooks(
+                command=self._command,
+                status=lambda st, t: self._post(self._check_link, st, t),
+                link_error=lambda exc: self._post(self._on_link_error, exc),
+                fault=lambda exc: self._post(self._fault, exc),
+                control=lambda on: self._post(self._note_control, on),
+                sent=self._sent),
+            self.stats, overrun_ms=cfg.watchdog.loop_overrun_ms, clock=clock)
 
     # ------------------------------------------------------------------ public
 
@@ -222,9 +197,7 @@ class Daemon:
             self.exit_code = EXIT_FAULT
             self.stop_reason = self.stop_reason or f"fault: {exc}"
             self._stopping = True
-            tr = self.mission.reset(f"fault: {exc}", self.clock())
-            if tr is not None:
-                self._record(tr)
+            self._end_mission(f"fault: {exc}", self.clock())
         finally:
             await self._shutdown()
         return self.exit_code
@@ -239,7 +212,7 @@ class Daemon:
         self._link_ever_opened = True
         if self.arming.state_file is not None:  # what safe-stop reopens, whatever the config
             self.arming.state_file.opened(self.cfg.link)
-        self._link_opened_at = self.clock()
+        self.supervisor.reconnected(self.clock(), ok=True)  # the grace period starts now
         if self._stop_event.is_set():
             return False
         if self.link.streams_when_idle:
@@ -255,8 +228,8 @@ class Daemon:
         self._threads = [
             threading.Thread(target=self._capture_thread, name="dipd-capture", daemon=True),
             threading.Thread(target=self._perception_thread, name="dipd-perception", daemon=True),
-            threading.Thread(target=self._stream_thread, name="dipd-stream", daemon=True),
         ]
+        self.stream.start()
         for t in self._threads:
             t.start()
         self.notifier.ready(self._status_text())
@@ -272,7 +245,7 @@ class Daemon:
         self._setpoint = NEUTRAL
         tr = self.mission.stop(reason, self.clock())
         if tr is not None:
-            self._record(tr)
+            self._record_and_arm(tr)
         self._stop_event.set()
 
     async def _shutdown(self) -> None:
@@ -280,9 +253,7 @@ class Daemon:
         self._stopping = True
         self._running.clear()
         self._setpoint = NEUTRAL
-        for t in self._threads:  # the stream stops first: nothing may follow the final neutral
-            if t.name == "dipd-stream":
-                t.join(2.0)  # it notices _running within one period
+        self.stream.stop(2.0)  # first: nothing may follow the final neutral
         try:
             self._final_stop()
         except BaseException as exc:  # the board's own timeout is the last line of safety now
@@ -390,9 +361,7 @@ class Daemon:
         log.error("fault: %s", exc, exc_info=exc)
         self.exit_code = EXIT_FAULT
         self.stop_reason = self.stop_reason or f"fault: {exc}"
-        tr = self.mission.reset(f"fault: {exc}", self.clock())
-        if tr is not None:
-            self._record(tr)
+        self._end_mission(f"fault: {exc}", self.clock())
         self._stop_now(f"fault: {exc}")
 
     # ------------------------------------------------------------------ event loop side
@@ -412,21 +381,18 @@ class Daemon:
             p = dataclasses.replace(p, arrived=bool(out.arrived))
             self._setpoint = out.setpoint
             self._setpoint_frame_t = p.t
-            self._setpoint_fresh = True
+            self.stream.nudge()  # on the wire now, not at the next tick
             self.telemetry.write("control", p.t, frame=p.frame, errors=list(out.errors),
                                  area_ratio=out.area_ratio, status=out.status,
                                  setpoint=_sp(out.setpoint), terms=_terms(self.controller))
             stuck = None if out.arrived else self._progress.update(
                 p.t, out.area_ratio, out.setpoint.surge)
             if stuck is not None:
-                self._setpoint = NEUTRAL
                 log.warning("%s: neutral, IDLE", stuck)
-                tr = self.mission.reset(stuck, p.t, outcome="no progress")
-                if tr is not None:
-                    self._record(tr)
+                self._end_mission(stuck, p.t, outcome="no progress")
                 return
         for tr in self.mission.on_percept(p):
-            self._record(tr)
+            self._record_and_arm(tr)
         self.telemetry.write("observation", p.t, frame=p.frame, state=res.state.value,
                              **_observation(res))
         frame_sink = getattr(self.telemetry, "frame", None)
@@ -435,7 +401,7 @@ class Daemon:
 
     def _update_waiting(self, now: float) -> None:
         """Why no mission may start now (link, arming, mode, ground station, camera)."""
-        if not self._link_ok:
+        if not self.supervisor.ok:
             why = "waiting for the thruster link"
         elif self._frozen_tripped:
             why = "waiting: the camera repeats the same picture"
@@ -451,7 +417,18 @@ class Daemon:
             self.telemetry.write("waiting", now, reason=why)
             self.notifier.status(self._status_text())
 
-    def _record(self, tr: Transition) -> None:
+    def _end_mission(self, reason: str, now: float, outcome: str = "fault") -> None:
+        """Neutral, and the mission under way (if any) back to IDLE, recorded: every fault,
+        watchdog and takeover ends a mission through here."""
+        self._setpoint = NEUTRAL
+        tr = self.mission.reset(reason, now, outcome=outcome)
+        if tr is not None:
+            self._record_and_arm(tr)
+
+    def _record_and_arm(self, tr: Transition) -> None:
+        """Log and record a transition, then do what it asks of the link: entering APPROACH
+        arms (what :class:`Arming` allows), leaving it disarms what dipd armed and starts the
+        neutral tail; the mission count may end the run."""
         wall = time.time()
         log.info("%s", transition_text(tr, self.telemetry))
         self.stats.transitions.append(tr)
@@ -483,7 +460,7 @@ class Daemon:
         if self._loop is None or self._stopping:
             return
         for action in actions:
-            if action == ARM and not self._link_ok:
+            if action == ARM and not self.supervisor.ok:
                 continue  # a dead link is not armed
             fn = self.link.arm if action == ARM else self.link.disarm
             self._loop.run_in_executor(self._link_pool, self._link_call_safe, fn)
@@ -494,7 +471,7 @@ class Daemon:
 
     def _current_setpoint(self, now: float) -> Setpoint:
         if (self.mission.state is not State.APPROACH or self._setpoint_frame_t is None
-                or not self._link_ok or self._stopping or not self.arming.may_thrust().ok):
+                or not self.supervisor.ok or self._stopping or not self.arming.may_thrust().ok):
             return NEUTRAL
         age_ms = (now - self._setpoint_frame_t) * 1e3
         if age_ms > self.cfg.watchdog.perception_deadline_ms:
@@ -503,77 +480,18 @@ class Daemon:
             return NEUTRAL  # a stale observation is never used for control
         return self._setpoint
 
-    def _stream_thread(self) -> None:
-        """Stream setpoints on a fixed schedule, in a thread of its own.
-
-        A thread rather than an event-loop task: the schedule then depends only on the OS timer
-        and the GIL (its switch interval is shortened at start), not on whatever the loop is
-        busy with.  Link calls from elsewhere (arm, disarm, reconnect, stop) take the same lock.
-        """
-        period = 1.0 / self.cfg.link.rate_hz
-        next_t = self.clock()
-        try:
-            while self._running.is_set():
-                now = self.clock()
-                if next_t > now:
-                    time.sleep(next_t - now)
-                now = self.clock()
-                self._tick(now, next_t)
-                next_t += period
-                if now - next_t > 5 * period:  # far behind (suspended?): resynchronise
-                    next_t = now + period
-        except Exception as exc:  # any error here is a fault: the watchdog would see it late
-            self._post(self._fault, exc)
-
-    def _tick(self, now: float, due: float) -> None:
-        """One turn of the setpoint stream (see :meth:`_stream_thread`)."""
-        late = now - due
-        self.stats.tick_lateness_ms.append(late * 1e3)
-        if late > self.cfg.watchdog.loop_overrun_ms / 1e3:
-            self.stats.overruns += 1
-            log.debug("setpoint tick %.1f ms late", late * 1e3)
-        self._last_tick = now
+    def _command(self, now: float) -> Command:
+        """What the stream sends now (asked from its thread on every send)."""
         sp = self._current_setpoint(now)
-        fresh = self._setpoint_fresh and sp is self._setpoint
-        in_control = self.mission.state is State.APPROACH or now < self._control_until
-        stream = self.link.streams_when_idle or in_control
-        # A link that streams only while dipd has control hands the channels back when it ends.
-        release = self._in_control and not in_control and not self.link.streams_when_idle
-        try:
-            with self._link_lock:
-                if self._link_closed:  # a reconnect is opening it: tick on, touch nothing
-                    self._post(self._check_link, LinkStatus(connected=False), now)
-                    return
-                if stream:
-                    self.link.send(sp)
-                elif release:
-                    # Neutral, then the channels back to the pilot: without a radio ArduSub
-                    # keeps a released channel's last value (measured on its SITL).  Not with
-                    # the pilot's hands on the sticks: a 1500 would hold them.
-                    if not self._pilot_hands:
-                        self.link.neutral()
-                    self.link.release()
-                sent = self.clock()
-                status = self.link.poll(sent)
-        except LinkError as exc:
-            # Control is not counted as handed back until neutral and the release went out:
-            # the next tick tries them again (after the reconnect, on an autopilot link that
-            # sends nothing while idle, nothing else would).
-            self._post(self._on_link_error, exc)
-            return
-        if in_control != self._in_control:
-            self._post(self._note_control, in_control)
-        self._in_control = in_control
-        if stream:
-            self.stats.setpoints += 1
-            self.stats.send_times.append(sent)
-            if fresh and self._setpoint_frame_t is not None:
-                # Capture of the frame → its setpoint on the wire (first send only).
-                self._setpoint_fresh = False
-                self.stats.frame_to_setpoint_ms.append((sent - self._setpoint_frame_t) * 1e3)
-            if self.stats.setpoints % self.cfg.telemetry.setpoint_every == 0:
-                self.telemetry.write("setpoint", now, **_sp(sp))
-        self._post(self._check_link, status, sent)
+        approach = self.mission.state is State.APPROACH
+        fresh = approach and sp is self._setpoint  # the observation's own, not a neutral
+        return Command(sp, self._setpoint_frame_t if fresh else None,
+                       in_control=approach or now < self._control_until,
+                       pilot_hands=self._pilot_hands)
+
+    def _sent(self, sp: Setpoint, now: float) -> None:
+        if self.stats.setpoints % self.cfg.telemetry.setpoint_every == 0:
+            self.telemetry.write("setpoint", now, **_sp(sp))
 
     def _link_call(self, fn: Callable[[], None]) -> None:
         with self._link_lock:
@@ -593,7 +511,7 @@ class Daemon:
         got = self._link_lock.acquire(timeout=STOP_LOCK_WAIT_S)
         try:
             disarm = DISARM in self.arming.at_stop()
-            in_control = (self.link.streams_when_idle or self._in_control or
+            in_control = (self.link.streams_when_idle or self.stream.in_control or
                           self.clock() < self._control_until)
             plan = StopPlan(neutral=in_control and not self.arming.pilot_active(),
                             release=in_control and self.link.pilot_arms, disarm=disarm)
@@ -628,18 +546,13 @@ class Daemon:
             self._post(self._on_link_error, exc)
 
     def _on_link_error(self, exc: BaseException) -> None:
-        if self._link_ok or not self._link_alarm:  # once per episode, not 20 times a second
+        if self.supervisor.ok or not self.supervisor.alarm:  # once per episode, not 20 a second
             log.warning("link %s: %s", self.link.name, exc)
         self._check_link(LinkStatus(connected=False), self.clock())
 
-    def _healthy(self, status: Any) -> bool:
-        """The board has answered on this connection, recently enough."""
-        if not status.connected or status.detail.get("heard") is False:
-            return False
-        age = status.last_rx_age_s
-        return age is not None and age * 1e3 <= self.cfg.link.health_timeout_ms
-
-    def _check_link(self, status: Any, now: float) -> None:
+    def _check_link(self, status: LinkStatus, now: float) -> None:
+        """Every status of the link: its record, the pilot's word, the board's own timeout,
+        and health and reconnects (:class:`~dipd.runtime.link_supervisor.LinkSupervisor`)."""
         if self._stopping:
             return
         if now - self._last_link_record >= 1.0:  # the link's own counters, once a second
@@ -655,16 +568,12 @@ class Daemon:
                         if isinstance(v, (int, float, str, bool)) or v is None},
             )
             self.stats.link_dropped = status.dropped
-        timeout = self.cfg.link.health_timeout_ms / 1e3
         taken = self.arming.observe(status, now)
         if taken is not None:  # the pilot's word, in any state: no override, no mission
             self._control_until = 0.0  # a neutral tail ends at once: the channels go back
             if self.mission.state is not State.IDLE:
-                self._setpoint = NEUTRAL
                 log.warning("the pilot wins: %s; overrides released, IDLE", taken)
-                tr = self.mission.reset(f"pilot: {taken}", now, outcome="pilot")
-                if tr is not None:
-                    self._record(tr)
+                self._end_mission(f"pilot: {taken}", now, outcome="pilot")
         self._pilot_hands = self.arming.pilot_active()
         board = status.detail.get("board")
         if isinstance(board, dict) and board.get("timed_out") and \
@@ -673,52 +582,29 @@ class Daemon:
             # That approach is over; a new one must be decided, not resumed by a silent re-arm.
             log.warning("link %s: the board timed out to neutral during the approach",
                         self.link.name)
-            tr = self.mission.reset("board timed out to neutral", now)
-            if tr is not None:
-                self._record(tr)
-        healthy = self._healthy(status)
-        if healthy:
-            if not self._link_ok:
-                self._link_ok = True
-                self._reconnect_delay = self.cfg.link.reconnect_backoff_s
-                if self._link_alarm:
-                    self._link_alarm = False
-                    log.info("link %s answering again", self.link.name)
-                    self.telemetry.write("watchdog", now, event="link silent", resolved=True)
-                else:
-                    log.info("link %s: the far end answers", self.link.name)
-            return
-        was_ok, self._link_ok = self._link_ok, False
-        if was_ok:
-            self._setpoint = NEUTRAL
-            tr = self.mission.reset("link silent", now)
-            if tr is not None:
-                self._record(tr)
-        grace_over = now - self._link_opened_at > timeout
-        if not self._link_alarm and (was_ok or grace_over or not status.connected):
-            self._link_alarm = True
-            age = status.last_rx_age_s
-            heard = "nothing heard since it opened" if age is None or \
-                status.detail.get("heard") is False else f"last reply {age:.2f} s ago"
-            log.warning("link %s silent (%s): neutral, reconnecting", self.link.name, heard)
+            self._end_mission("board timed out to neutral", now)
+        v = self.supervisor.observe(status, now)
+        if v.answering:
+            if v.resolved:
+                log.info("link %s answering again", self.link.name)
+                self.telemetry.write("watchdog", now, event="link silent", resolved=True)
+            else:
+                log.info("link %s: the far end answers", self.link.name)
+        if v.lost:
+            self._end_mission("link silent", now)
+        if v.alarm:
+            log.warning("link %s silent (%s): neutral, reconnecting", self.link.name, v.alarm)
             self.telemetry.write("watchdog", now, event="link silent", resolved=False)
-            self._link_silent_since = now
-        if self._link_alarm and self._link_silent_since is not None and \
-                now - self._link_silent_since > self._reconnect_delay and \
-                not self._reconnecting and self._loop is not None:
-            self._link_silent_since = now
-            self._reconnect_delay = min(self._reconnect_delay * 2.0, RECONNECT_MAX_S)
-            self._reconnecting = True
+        if v.reconnect and self._loop is not None:
             fut = self._loop.run_in_executor(self._link_pool, self._reconnect_link)
             fut.add_done_callback(self._reconnected)
 
     def _reconnected(self, fut: asyncio.Future[None]) -> None:
-        self._reconnecting = False
         exc = fut.exception()
+        wait = self.supervisor.reconnected(self.clock(), ok=exc is None)
         if exc is not None:
-            log.warning("reconnect failed: %s (next try in %.1f s)", exc, self._reconnect_delay)
+            log.warning("reconnect failed: %s (next try in %.1f s)", exc, wait)
             return
-        self._link_opened_at = self.clock()
         # It may still be armed by us (an autopilot survives a reconnect): the disarm again.
         self._link_actions(self.arming.on_reconnect())
 
@@ -730,13 +616,13 @@ class Daemon:
         self._reopened.clear()
         try:
             with self._link_lock:
-                self._link_closed = True  # from now on the stream leaves the link alone
+                self.stream.closed = True  # from now on the stream leaves the link alone
             with contextlib.suppress(Exception):
                 self.link.close()
             self.stats.link_reconnects += 1
             self.link.open()
             with self._link_lock:
-                self._link_closed = False
+                self.stream.closed = False
                 if self.link.streams_when_idle:
                     self.link.neutral()
         finally:
@@ -755,12 +641,9 @@ class Daemon:
             if frame_age > frame_timeout and not self._frame_watchdog_tripped:
                 self._frame_watchdog_tripped = True
                 self.stats.frame_watchdog_trips += 1
-                self._setpoint = NEUTRAL
                 log.warning("frame watchdog: no frame for %.2f s: neutral, IDLE (the capture "
                             "thread reopens the camera)", frame_age)
-                tr = self.mission.reset(f"frame watchdog: no frame for {frame_age:.2f} s", now)
-                if tr is not None:
-                    self._record(tr)
+                self._end_mission(f"frame watchdog: no frame for {frame_age:.2f} s", now)
                 self.telemetry.write("watchdog", now, event="no frames", resolved=False)
                 self.notifier.status(f"{self._status_text()}; waiting for the camera "
                                      "(reopening it)")
@@ -772,9 +655,9 @@ class Daemon:
             self._check_frozen(now)
             tr = self.mission.tick(now)
             if tr is not None:
-                self._record(tr)
+                self._record_and_arm(tr)
             self._check_stream(now)
-            stale = now - self._last_tick
+            stale = now - self.stream.last_tick
             if ping_every is not None and now - last_ping >= ping_every:
                 # Alive: each loop turns.  A missing camera is a logged wait (the capture loop
                 # still turns, reopening it), not a hang to be killed and restarted forever.
@@ -792,10 +675,9 @@ class Daemon:
         would otherwise be the only thing left)."""
         if not self._running.is_set():
             return
-        stream = next((t for t in self._threads if t.name == "dipd-stream"), None)
-        if stream is not None and not stream.is_alive():
+        if not self.stream.alive():
             raise RuntimeError("the setpoint stream thread is gone")
-        stale_ms = (now - self._last_tick) * 1e3
+        stale_ms = (now - self.stream.last_tick) * 1e3
         limit_ms = self.cfg.watchdog.stream_timeout_ms
         if stale_ms > limit_ms:
             raise RuntimeError(f"the setpoint stream has not ticked for {stale_ms:.0f} ms "
@@ -810,12 +692,9 @@ class Daemon:
         if frozen_s * 1e3 > limit_ms and not self._frozen_tripped:
             self._frozen_tripped = True
             self.stats.frozen_trips += 1
-            self._setpoint = NEUTRAL
             log.warning("camera %s repeats the same picture for %.1f s (a stuck driver or a "
                         "covered lens): neutral, IDLE", self.camera.name, frozen_s)
-            tr = self.mission.reset(f"camera frozen: the same picture for {frozen_s:.1f} s", now)
-            if tr is not None:
-                self._record(tr)
+            self._end_mission(f"camera frozen: the same picture for {frozen_s:.1f} s", now)
             self.telemetry.write("watchdog", now, event="frozen frames", resolved=False)
         elif frozen_s == 0.0 and self._frozen_tripped:
             self._frozen_tripped = False
