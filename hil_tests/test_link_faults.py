@@ -6,8 +6,6 @@ import itertools
 import os
 import random
 
-import pytest
-
 from dipd.control.setpoint import Setpoint
 from dipd.links import protocol as p
 from dipd.links.protocol import setpoint_outputs
@@ -84,10 +82,12 @@ def _pull_and_replug(rig: Rig, mid_approach: bool) -> None:
         neutral = next(e for e in events if e["t"] > t_pull and e["event"] in ("timeout",
                                                                               "disarm"))
         assert neutral["t"] - t_pull <= BOARD_TIMEOUT_MS / 1000 + MARGIN_S
-    # Commands resume at the configured rate once reconnected.
+    # Commands resume at the configured rate once reconnected (up to twice it while an
+    # approach sends each new observation at once).
     sps = [e["t"] for e in after if e["event"] == "setpoint"]
     assert len(sps) >= 20
-    assert (len(sps) - 1) / (sps[-1] - sps[0]) == pytest.approx(1 / PERIOD_S, rel=0.15)
+    rate = (len(sps) - 1) / (sps[-1] - sps[0])
+    assert 0.85 / PERIOD_S < rate <= (2 if mid_approach else 1.15) / PERIOD_S, rate
     # The loss (seen at the first failed write), the reconnect and the recovery are logged.
     assert lost["t"] - t_pull < PERIOD_S + MARGIN_S
     assert hello["t"] - lost["t"] < BACKOFF_S + 2 * PERIOD_S + MARGIN_S

@@ -51,12 +51,20 @@ def test_full_mission(rig: Rig, link: str) -> None:
     cmds = board.commands()
     assert cmds, "the board received no setpoints"
 
-    # The configured rate, whatever the state: 20 Hz on average, no gap near the failsafe.
+    # The configured rate, whatever the state, and no gap near the failsafe. While
+    # approaching, each new observation also goes out at once (never within half a period of
+    # the last send): up to twice the rate then; before it, the schedule alone.
     ts = [c["t"] for c in cmds]
     gaps = [b - a for a, b in itertools.pairwise(ts)]
-    assert (len(ts) - 1) / (ts[-1] - ts[0]) == pytest.approx(1.0 / PERIOD_S, rel=0.1)
-    assert statistics.median(gaps) == pytest.approx(PERIOD_S, rel=0.1)
     assert max(gaps) < PERIOD_S + MARGIN_S, f"a {max(gaps):.3f} s hole in the stream"
+    assert min(gaps) > PERIOD_S / 2 - MARGIN_S, f"{min(gaps):.3f} s between two sends"
+    scheduled = [b - a for a, b in itertools.pairwise(ts)  # no observation drives these
+                 if b < t_approach or a > t_arrived + PERIOD_S]
+    if link == "serial":  # (an autopilot hears dipd only while it has control)
+        assert len(scheduled) >= 3
+        assert statistics.median(scheduled) == pytest.approx(PERIOD_S, rel=0.1)
+    rate = (len(ts) - 1) / (ts[-1] - ts[0])
+    assert 0.9 / PERIOD_S < rate <= 2 / PERIOD_S, rate
 
     # While approaching a target right of centre: forward and turning right.
     moving = [c for c in cmds if t_approach < c["t"] <= t_arrived and not is_neutral(c, link)]

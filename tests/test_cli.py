@@ -139,6 +139,8 @@ REPORT = {
     "seconds": 1.0, "exit_code": 0, "rate_hz": 20.0, "measured_rate_hz": 20.0,
     "setpoint_jitter": {"median_ms": 0.1, "p99_ms": 1.0, "samples": 20},
     "tick_lateness": {"median_ms": 0.1, "p99_ms": 1.0, "samples": 20},
+    "lock_wait": {"median_ms": 0.0, "p99_ms": 0.1, "samples": 20},
+    "link_call": {"median_ms": 0.2, "p99_ms": 0.5, "samples": 20}, "early_setpoints": 5,
     "frame_to_setpoint": {"median_ms": 20.0, "p99_ms": 40.0, "samples": 20},
     "frames_captured": 30, "frames_processed": 30, "frames_dropped": 0, "overruns": 0,
     "missions": [], "rss_mb": 200.0,

@@ -90,6 +90,7 @@ class Arming:
         self._pilot_disarmed = pilot_arms and noted is True
         self._pilot_t: float | None = None  # the pilot's last input, mode change or takeover
         self._last_mode: int | None = None  # the previous heartbeat's mode
+        self._input_t: float | None = None  # the pilot's last stick input (hands on the sticks)
         self._taken = False  # this approach was taken over: its end disarms nothing
 
     # ------------------------------------------------------------------ inputs
@@ -116,6 +117,8 @@ class Arming:
         if armed is False:
             self._disarming = False
         mode_was, self._last_mode = self._last_mode, status.mode
+        if status.pilot_input_age_s is not None:
+            self._input_t = now - status.pilot_input_age_s
         if not self._approach:
             return self._pilot_outside_approach(status, now, mode_was)
         if armed is True:
@@ -250,8 +253,8 @@ class Arming:
     def pilot_active(self) -> bool:
         """The pilot touched the controls within :data:`PILOT_HANDS_S`: no neutral override
         may go out now (it would hold the pilot's sticks at 1500)."""
-        return self.pilot_arms and self._pilot_t is not None and \
-            self._status_t - self._pilot_t <= PILOT_HANDS_S
+        return self.pilot_arms and self._input_t is not None and \
+            self._status_t - self._input_t <= PILOT_HANDS_S
 
     def on_reconnect(self) -> list[str]:
         """A new connection: a disarm that may have been lost is sent again (outside APPROACH)."""

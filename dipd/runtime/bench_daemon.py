@@ -77,7 +77,10 @@ def run_daemon_bench(seconds: float, cfg: Config | None = None) -> dict[str, Any
         "rate_hz": cfg.link.rate_hz,
         "measured_rate_hz": round(float(rate), 3),
         "setpoint_jitter": _ms(jitter),
-        "tick_lateness": _ms(st.tick_lateness_ms),
+        "tick_lateness": _ms(st.tick_lateness_ms),  # the wake-up: OS timer, then the GIL
+        "lock_wait": _ms(st.lock_wait_ms),  # the link lock (arm/disarm, a reconnect's flag)
+        "link_call": _ms(st.link_call_ms),  # send + poll under the lock
+        "early_setpoints": st.early_setpoints,
         "frame_to_setpoint": _ms(st.frame_to_setpoint_ms),
         "frames_captured": st.frames,
         "frames_processed": st.processed,
@@ -113,8 +116,12 @@ def format_daemon_report(r: dict[str, Any]) -> str:
         f"setpoints        {r['measured_rate_hz']:.2f} Hz (configured {r['rate_hz']:g} Hz)",
         f"setpoint jitter  median {j['median_ms']:.2f} ms, p99 {j['p99_ms']:.2f} ms "
         f"(target p99 < {TARGET_JITTER_P99_MS:g} ms)",
+        "where a tick goes (p99): wake-up late {:.2f} ms, link lock {:.2f} ms, send+poll "
+        "{:.2f} ms".format(r["tick_lateness"]["p99_ms"], r["lock_wait"]["p99_ms"],
+                           r["link_call"]["p99_ms"]),
         f"frame→setpoint   median {f['median_ms']:.1f} ms, p99 {f['p99_ms']:.1f} ms "
         f"(target p99 < {TARGET_LATENCY_P99_MS:g} ms; {f['samples']} samples)",
+        f"early setpoints  {r['early_setpoints']} (new observations sent before the tick)",
         f"frames           {r['frames_captured']} captured, {r['frames_processed']} processed, "
         f"{r['frames_dropped']} dropped as stale",
         f"resident memory  {r['rss_mb']:.0f} MB (target < {TARGET_RSS_MB:g} MB)",
