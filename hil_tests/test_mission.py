@@ -52,12 +52,14 @@ def test_full_mission(rig: Rig, link: str) -> None:
     assert cmds, "the board received no setpoints"
 
     # The configured rate, whatever the state, and no gap near the failsafe. While
-    # approaching, each new observation also goes out at once (never within half a period of
-    # the last send): up to twice the rate then; before it, the schedule alone.
+    # approaching, each new observation also goes out at once (one early send a period at
+    # most): up to twice the rate then, never three sends within a period; before it, the
+    # schedule alone.
     ts = [c["t"] for c in cmds]
     gaps = [b - a for a, b in itertools.pairwise(ts)]
     assert max(gaps) < PERIOD_S + MARGIN_S, f"a {max(gaps):.3f} s hole in the stream"
-    assert min(gaps) > PERIOD_S / 2 - MARGIN_S, f"{min(gaps):.3f} s between two sends"
+    spans = [c - a for a, c in zip(ts, ts[2:], strict=False)]
+    assert min(spans) > PERIOD_S - MARGIN_S, f"three sends within {min(spans):.3f} s"
     scheduled = [b - a for a, b in itertools.pairwise(ts)  # no observation drives these
                  if b < t_approach or a > t_arrived + PERIOD_S]
     if link == "serial":  # (an autopilot hears dipd only while it has control)

@@ -142,6 +142,7 @@ REPORT = {
     "lock_wait": {"median_ms": 0.0, "p99_ms": 0.1, "samples": 20},
     "link_call": {"median_ms": 0.2, "p99_ms": 0.5, "samples": 20}, "early_setpoints": 5,
     "frame_to_setpoint": {"median_ms": 20.0, "p99_ms": 40.0, "samples": 20},
+    "frame_to_result": {"median_ms": 15.0, "p99_ms": 30.0, "samples": 20},
     "frames_captured": 30, "frames_processed": 30, "frames_dropped": 0, "overruns": 0,
     "missions": [], "rss_mb": 200.0,
 }

@@ -82,6 +82,7 @@ def run_daemon_bench(seconds: float, cfg: Config | None = None) -> dict[str, Any
         "link_call": _ms(st.link_call_ms),  # send + poll under the lock
         "early_setpoints": st.early_setpoints,
         "frame_to_setpoint": _ms(st.frame_to_setpoint_ms),
+        "frame_to_result": _ms(st.frame_to_result_ms),  # the part before the stream
         "frames_captured": st.frames,
         "frames_processed": st.processed,
         "frames_dropped": daemon._slot.dropped,
@@ -121,6 +122,9 @@ def format_daemon_report(r: dict[str, Any]) -> str:
                            r["link_call"]["p99_ms"]),
         f"frame→setpoint   median {f['median_ms']:.1f} ms, p99 {f['p99_ms']:.1f} ms "
         f"(target p99 < {TARGET_LATENCY_P99_MS:g} ms; {f['samples']} samples)",
+        "frame→result     median {:.1f} ms, p99 {:.1f} ms (capture, perception, the loop: "
+        "the part before the stream)".format(r["frame_to_result"]["median_ms"],
+                                             r["frame_to_result"]["p99_ms"]),
         f"early setpoints  {r['early_setpoints']} (new observations sent before the tick)",
         f"frames           {r['frames_captured']} captured, {r['frames_processed']} processed, "
         f"{r['frames_dropped']} dropped as stale",

@@ -376,6 +376,7 @@ class Daemon:
             if self._waiting:
                 p = dataclasses.replace(p, gate_open=False)  # no mission until ready
         if self.mission.state is State.APPROACH:
+            self.stats.frame_to_result_ms.append((self._last_processed - p.t) * 1e3)
             box = p.track_box if p.track_ok else None
             out = self.controller.update(box, res.frame_size, p.t)
             p = dataclasses.replace(p, arrived=bool(out.arrived))

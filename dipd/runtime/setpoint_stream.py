@@ -8,9 +8,10 @@ stop) take the same lock; a reconnect only flags the link as closed under it (:a
 and reopens it outside, while the stream ticks on and leaves the link alone.
 
 A new observation need not wait for the next tick: :meth:`nudge` sends it at once, rate-bounded
-(never within half a period of the last send), so the frame → setpoint latency loses the wait
-for the tick (up to a period) and the link sees at most twice ``link.rate_hz``.  The scheduled
-sends alone are the fixed-rate stream the jitter figures measure.
+(one early send per period at most, none when the tick is due within :data:`EARLY_SKIP_S`), so
+the frame → setpoint latency loses the wait for the tick (up to a period) and the link hears at
+most twice ``link.rate_hz``.  The scheduled sends alone are the fixed-rate stream the jitter
+figures measure.
 
 What to send is the daemon's (:class:`Command`, asked on every send); the stream owns the
 schedule, the hand-back of a link that streams only while dipd has control (neutral, then the
@@ -31,7 +32,7 @@ from dipd.runtime.stats import Stats
 
 log = logging.getLogger(__name__)
 
-EARLY_GAP_PERIODS = 0.5  # an early send never follows the last send closer than this
+EARLY_SKIP_S = 0.002  # the tick is this close: it carries the observation itself
 RESYNC_PERIODS = 5  # this far behind (a suspended process): start the schedule again
 
 
@@ -73,7 +74,7 @@ class SetpointStream:
         self.in_control = False  # control counts as handed back only once the release went out
         self.closed = False  # set (under the lock) by a reconnect: touch nothing meanwhile
         self.last_tick = clock()
-        self._last_send: float | None = None
+        self._last_early: float | None = None
         self._measured_t: float | None = None  # the observation whose latency was taken
         self._nudged = threading.Event()
         self._running = threading.Event()
@@ -120,11 +121,10 @@ class SetpointStream:
             self.hooks.fault(exc)
 
     def _early(self, now: float, next_t: float) -> None:
-        gap = EARLY_GAP_PERIODS * self.period
-        if not self._running.is_set() or next_t - now < gap / 2:
+        if not self._running.is_set() or next_t - now < EARLY_SKIP_S:
             return  # the tick is about due anyway
-        if self._last_send is not None and now - self._last_send < gap:
-            return
+        if self._last_early is not None and now - self._last_early < self.period:
+            return  # the rate bound: one early send per period
         cmd = self.hooks.command(now)
         if cmd.in_control and cmd.frame_t is not None and cmd.frame_t != self._measured_t:
             self._turn(now, cmd, scheduled=False)
@@ -174,11 +174,11 @@ class SetpointStream:
             self.hooks.control(cmd.in_control)
         self.in_control = cmd.in_control
         if stream:
-            self._last_send = sent
             self.stats.setpoints += 1
             if scheduled:
                 self.stats.send_times.append(sent)
             else:
+                self._last_early = sent
                 self.stats.early_setpoints += 1
             if cmd.frame_t is not None and cmd.frame_t != self._measured_t:
                 # Capture of the frame → its setpoint on the wire (first send only).

@@ -36,4 +36,5 @@ class Stats:
     link_call_ms: deque[float] = field(default_factory=_window)  # send + poll, per tick
     send_times: deque[float] = field(default_factory=_window)  # scheduled sends only
     frame_to_setpoint_ms: deque[float] = field(default_factory=_window)
+    frame_to_result_ms: deque[float] = field(default_factory=_window)  # ... at the event loop
     outcomes: list[str] = field(default_factory=list)

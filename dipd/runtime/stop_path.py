@@ -108,11 +108,13 @@ def stop_link(link: ThrusterLink, plan: StopPlan, *, clock: Callable[[], float] 
             errors.setdefault(f"{what}: {exc}")
 
     def send() -> float:
-        # The report is asked for first: a board answers a DISARM with a STATUS anyway, and
-        # its answer to the HEARTBEAT gives a new session the numbering (docs/protocol.md §3).
-        step("report", link.request_report)
+        # The report is asked for before the disarm (a board answers a DISARM with a STATUS
+        # anyway), and never right after one: a DISARM, then a HEARTBEAT is a new connection's
+        # hello (docs/protocol.md §6), which a stop is not.  Its answer gives a new session
+        # the board's numbering (§3).
         if plan.neutral:
             step("neutral", link.neutral)
+        step("report", link.request_report)
         if plan.release:
             step("release", link.release)
         if plan.disarm:
