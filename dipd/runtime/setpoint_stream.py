@@ -20,6 +20,7 @@ release, once, when control ends) and the timing figures.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -76,7 +77,10 @@ class SetpointStream:
         self.last_tick = clock()
         self._last_early: float | None = None
         self._measured_t: float | None = None  # the observation whose latency was taken
-        self._nudged = threading.Event()
+        # A bare lock, held while nothing is new: waiting on it is one C call with a timeout,
+        # as cheap as time.sleep (a threading.Event's Python-level wait cost jitter, measured).
+        self._nudged = threading.Lock()
+        self._nudged.acquire()
         self._running = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -90,7 +94,7 @@ class SetpointStream:
     def stop(self, timeout: float) -> None:
         """Stop ticking (nothing follows the caller's final neutral); joined within timeout."""
         self._running.clear()
-        self._nudged.set()
+        self.nudge()
         if self._thread is not None:
             self._thread.join(timeout)
 
@@ -99,7 +103,8 @@ class SetpointStream:
 
     def nudge(self) -> None:
         """A new observation: send it now if the rate bound allows (any thread)."""
-        self._nudged.set()
+        with contextlib.suppress(RuntimeError):  # already nudged
+            self._nudged.release()
 
     # ------------------------------------------------------------------ the thread
 
@@ -108,9 +113,8 @@ class SetpointStream:
         try:
             while self._running.is_set():
                 now = self.clock()
-                if next_t > now and self._nudged.wait(next_t - now):
-                    self._nudged.clear()  # a new observation before the tick
-                    self._early(self.clock(), next_t)
+                if next_t > now and self._nudged.acquire(timeout=next_t - now):
+                    self._early(self.clock(), next_t)  # a new observation before the tick
                     continue
                 now = self.clock()
                 self.tick(now, next_t)
