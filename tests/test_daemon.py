@@ -16,7 +16,7 @@ import pytest
 from dipd.cli import main
 from dipd.config import Config, load_config
 from dipd.control.setpoint import NEUTRAL
-from dipd.links.base import LinkError
+from dipd.links.base import LinkError, LinkStatus
 from dipd.links.fake import FakeLink
 from dipd.runtime import factory
 from dipd.runtime.daemon import Daemon
@@ -723,3 +723,51 @@ def test_a_reconnect_that_blocks_in_open_never_stalls_the_stream(worker_factory,
     assert daemon.stop_reason == "test done" and daemon.stats.link_reconnects >= 1
     assert len(stale) > 20 and max(stale) < 0.2, max(stale)  # ticking all through the open
     assert_ends_neutral_then_disarm(link)
+
+
+class _HandBackLink(_RecordingLink):
+    """An autopilot link that records, in order, each override (neutral or not) and release."""
+
+    def __init__(self, cfg) -> None:
+        super().__init__(cfg)
+        self.calls: list[str] = []
+
+    def send(self, setpoint) -> None:
+        self.calls.append("neutral" if setpoint.is_neutral else "thrust")
+        super().send(setpoint)
+
+    def release(self) -> None:
+        self.calls.append("release")
+
+
+def _pilot_status(pilot_age: float | None, mode: int = 19) -> LinkStatus:
+    return LinkStatus(connected=True, armed=True, last_rx_age_s=0.1, detail={"heard": True},
+                      vehicle_armed=True, mode=mode, pilot_input_age_s=pilot_age)
+
+
+def test_pilot_input_in_the_neutral_tail_or_target_hands_back_without_a_1500(worker_factory
+                                                                             ) -> None:
+    """Issue 16, defect 6: was a 1 s neutral tail of 1500 overrides under the pilot's sticks,
+    and pilot input or a mode change outside APPROACH was not a takeover."""
+    cfg = sim_config()
+    cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, type="mavlink"))
+    link = _HandBackLink(cfg.link)
+    link.open()
+    daemon = Daemon(cfg, make_camera(cfg.camera), link, worker=worker_factory(cfg),
+                    telemetry=Telemetry(None))
+    period = 1.0 / cfg.link.rate_hz
+    daemon._check_link(_pilot_status(None), 100.0)
+    daemon.stream.in_control = True  # an approach has just ended: its neutral tail runs
+    daemon._control_until = 101.0
+    daemon.stream.tick(100.0, 100.0)
+    assert link.calls == ["neutral"]  # the tail: neutral while nobody touches the sticks
+    daemon._check_link(_pilot_status(0.0), 100.0 + period)  # the pilot takes the sticks
+    assert daemon._control_until == 0.0 and daemon._pilot_hands
+    daemon.stream.tick(100.0 + 2 * period, 100.0 + 2 * period)
+    assert link.calls == ["neutral", "release"]  # the channels back at once, no 1500 first
+    assert not daemon.arming.ready_for_mission().ok  # and missions held off
+
+    daemon.mission.state = State.TARGET  # a mission under way, not yet approaching
+    daemon._check_link(_pilot_status(None, mode=2), 130.0)  # the pilot changes mode
+    assert daemon.mission.state is State.IDLE
+    assert daemon.stats.transitions[-1].reason.startswith("pilot: the pilot changed mode")
