@@ -9,6 +9,7 @@ import signal
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -384,15 +385,21 @@ class _ReleaseFailsOnceLink(_RecordingLink):
         self.outputs_at_release.append(self.current_outputs())
 
 
-def test_a_failed_hand_back_to_the_pilot_is_tried_again(worker_factory) -> None:
-    """Neutral and the release that end dipd's control are retried on the next tick when the
-    link fails under them: an autopilot link sends nothing else while idle."""
+def _autopilot_daemon(link_cls: type, worker_factory) -> tuple[Daemon, Any, Config]:
+    """A daemon (not run) on an open fake autopilot link of ``link_cls``, ticked by hand."""
     cfg = sim_config()
     cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, type="mavlink"))
-    link = _ReleaseFailsOnceLink(cfg.link)
+    link = link_cls(cfg.link)
     link.open()
     daemon = Daemon(cfg, make_camera(cfg.camera), link, worker=worker_factory(cfg),
                     telemetry=Telemetry(None))
+    return daemon, link, cfg
+
+
+def test_a_failed_hand_back_to_the_pilot_is_tried_again(worker_factory) -> None:
+    """Neutral and the release that end dipd's control are retried on the next tick when the
+    link fails under them: an autopilot link sends nothing else while idle."""
+    daemon, link, cfg = _autopilot_daemon(_ReleaseFailsOnceLink, worker_factory)
     daemon.stream.in_control = True  # an approach has just ended and its neutral tail is over
     daemon._control_until = 0.0
     period = 1.0 / cfg.link.rate_hz
@@ -749,12 +756,7 @@ def test_pilot_input_in_the_neutral_tail_or_target_hands_back_without_a_1500(wor
                                                                              ) -> None:
     """Issue 16, defect 6: was a 1 s neutral tail of 1500 overrides under the pilot's sticks,
     and pilot input or a mode change outside APPROACH was not a takeover."""
-    cfg = sim_config()
-    cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, type="mavlink"))
-    link = _HandBackLink(cfg.link)
-    link.open()
-    daemon = Daemon(cfg, make_camera(cfg.camera), link, worker=worker_factory(cfg),
-                    telemetry=Telemetry(None))
+    daemon, link, cfg = _autopilot_daemon(_HandBackLink, worker_factory)
     period = 1.0 / cfg.link.rate_hz
     daemon._check_link(_pilot_status(None), 100.0)
     daemon.stream.in_control = True  # an approach has just ended: its neutral tail runs
