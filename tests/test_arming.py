@@ -317,7 +317,8 @@ def test_pilot_input_or_a_mode_change_outside_an_approach_holds_missions_off(wha
     assert a.ready_for_mission().ok
     seen = status(pilot_age=0.0) if what == "sticks" else status(mode=STABILIZE)
     assert a.observe(seen, 1.0) is not None  # the daemon ends a TARGET stage on this
-    assert not a.ready_for_mission().ok and a.pilot_active()
+    assert not a.ready_for_mission().ok
+    assert a.pilot_active() == (what == "sticks")  # hands on the sticks: no 1500 now
     a.observe(status(mode=seen.mode, pilot_age=None if what == "mode" else 9.0), 10.0)
     assert not a.ready_for_mission().ok and not a.pilot_active()
     a.observe(status(mode=seen.mode, pilot_age=None if what == "mode" else 10.5), 11.5)
