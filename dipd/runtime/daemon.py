@@ -4,22 +4,25 @@
   (older, unprocessed frames are dropped and counted); a lost camera is reopened with backoff.
 * The perception thread takes the newest frame, runs what the mission's state needs
   (:mod:`dipd.runtime.perception`) and posts the result to the event loop.
-* The event loop feeds the :class:`~dipd.runtime.mission.Mission`, runs the approach
-  controller on each new observation, and streams setpoints to the thruster link at a fixed
-  rate, also when they do not change, because the board and the autopilot fall back to neutral
-  when the stream stops.  Thrust is non-neutral only in APPROACH and only from an observation
-  younger than the perception deadline.
-* Arming and the pilot's precedence are :class:`~dipd.runtime.arming.Arming`'s: thrust only
-  while it allows, a new mission only when the vehicle is ready, and an approach ends (the
-  overrides released at once) when the pilot disarms, changes mode or touches the sticks.
+* The event loop feeds the :class:`~dipd.runtime.mission.Mission` and runs the approach
+  controller on each new observation; the :class:`~dipd.runtime.setpoint_stream.
+  SetpointStream` thread sends setpoints at a fixed rate, also when they do not change (the
+  board and the autopilot fall back to neutral when the stream stops), and a new observation at
+  once.  Thrust is non-neutral only in APPROACH and only from an observation younger than the
+  perception deadline.
+* Pure decisions, fed with every link status: :class:`~dipd.runtime.arming.Arming` (who arms,
+  the pilot's word: thrust only while it allows, a new mission only when the vehicle is ready,
+  a mission ends, overrides released, when the pilot disarms, changes mode or touches the
+  sticks) and :class:`~dipd.runtime.link_supervisor.LinkSupervisor` (health, reconnects).
+  This class is the wiring and the lifecycle.
 * Watchdogs: no frame for ``frame_timeout_ms`` → neutral, IDLE, camera reopened; frames that
   stop changing (``frozen_frame_ms``) → neutral, IDLE; an approach that makes no progress while
   pushing → neutral, IDLE; a silent link → neutral and reconnect; a late control tick →
   counted and logged; a setpoint stream that stops ticking → a fault.  systemd's watchdog is
   pinged while the capture, perception and control loops run (a camera that is gone is a
   logged wait, not a hang).
-* SIGTERM/SIGINT/SIGHUP/SIGQUIT: neutral, release, disarm what dipd armed, close, exit 0.  Any
-  unhandled error: neutral first, then a non-zero exit so systemd restarts the service.
+* SIGTERM/SIGINT/SIGHUP/SIGQUIT: the one stop path (:mod:`dipd.runtime.stop_path`), exit 0.
+  Any unhandled error: the same stop, then a non-zero exit so systemd restarts the service.
 """
 
 from __future__ import annotations
