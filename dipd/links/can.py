@@ -174,7 +174,7 @@ class CanLink(ThrusterLink):
         self._node_status(now)
 
     def close(self) -> None:
-        """Release the bus (callers send zeros first; see :meth:`stop`)."""
+        """Release the bus (callers stop it first: :func:`dipd.runtime.stop_path.stop_link`)."""
         bus, self._bus = self._bus, None
         self._status.connected = False
         if bus is not None:
