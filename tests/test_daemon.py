@@ -9,6 +9,7 @@ import signal
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ import pytest
 from dipd.cli import main
 from dipd.config import Config, load_config
 from dipd.control.setpoint import NEUTRAL
-from dipd.links.base import LinkError
+from dipd.links.base import LinkError, LinkStatus
 from dipd.links.fake import FakeLink
 from dipd.runtime import factory
 from dipd.runtime.daemon import Daemon
@@ -79,10 +80,15 @@ def test_simulated_mission_arrives_and_ends_neutral(worker_factory, tmp_path) ->
     assert states == [State.IDLE, State.POINTING, State.POSE, State.TARGET, State.APPROACH,
                       State.IDLE]
     assert daemon.stats.outcomes == ["arrived"]
-    # Streamed at the configured rate the whole time (±15 % on a loaded machine).
+    # Streamed at the configured rate the whole time (±15 % on a loaded machine), plus the
+    # early sends of new observations: never more than twice the rate in all.
+    sends = list(daemon.stats.send_times)
+    assert (len(sends) - 1) / (sends[-1] - sends[0]) == pytest.approx(cfg.link.rate_hz,
+                                                                      rel=0.15)
     sps = setpoint_events(link)
     span = sps[-1].t - sps[0].t
-    assert len(sps) / span == pytest.approx(cfg.link.rate_hz, rel=0.15)
+    assert cfg.link.rate_hz * 0.85 < len(sps) / span <= 2 * cfg.link.rate_hz
+    assert daemon.stats.early_setpoints > 0  # observations did not wait for the tick
     # Ends in neutral, then disarm: the last setpoint before the final disarm asked for zero.
     assert_ends_neutral_then_disarm(link)
     # Yaw turns toward the target: while approaching, target right of centre → yaw > 0.
@@ -186,7 +192,7 @@ def test_stale_observation_is_never_used(worker_factory, tmp_path) -> None:
     cfg = sim_config()
     daemon, _link = make_daemon(cfg, worker_factory, tmp_path)
     daemon.mission.state = State.APPROACH
-    daemon._link_ok = True
+    daemon.supervisor.ok = True
     daemon._setpoint = dataclasses.replace(NEUTRAL, surge=0.3)  # type: ignore[misc]
     daemon._setpoint_frame_t = 100.0
     deadline = cfg.watchdog.perception_deadline_ms / 1e3
@@ -274,7 +280,7 @@ def test_unplugged_board_mid_approach_reconnects_instead_of_crashing(worker_fact
             link.unplug()
             await asyncio.sleep(2.0)
             link.plug()
-            while daemon.stats.link_reconnects == 0 or not daemon._link_ok:
+            while daemon.stats.link_reconnects == 0 or not daemon.supervisor.ok:
                 await asyncio.sleep(0.05)
             await asyncio.sleep(0.5)
             daemon.request_stop("test done")
@@ -379,20 +385,26 @@ class _ReleaseFailsOnceLink(_RecordingLink):
         self.outputs_at_release.append(self.current_outputs())
 
 
-def test_a_failed_hand_back_to_the_pilot_is_tried_again(worker_factory) -> None:
-    """Neutral and the release that end dipd's control are retried on the next tick when the
-    link fails under them: an autopilot link sends nothing else while idle."""
+def _autopilot_daemon(link_cls: type, worker_factory) -> tuple[Daemon, Any, Config]:
+    """A daemon (not run) on an open fake autopilot link of ``link_cls``, ticked by hand."""
     cfg = sim_config()
     cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, type="mavlink"))
-    link = _ReleaseFailsOnceLink(cfg.link)
+    link = link_cls(cfg.link)
     link.open()
     daemon = Daemon(cfg, make_camera(cfg.camera), link, worker=worker_factory(cfg),
                     telemetry=Telemetry(None))
-    daemon._in_control = True  # an approach has just ended and its neutral tail is over
+    return daemon, link, cfg
+
+
+def test_a_failed_hand_back_to_the_pilot_is_tried_again(worker_factory) -> None:
+    """Neutral and the release that end dipd's control are retried on the next tick when the
+    link fails under them: an autopilot link sends nothing else while idle."""
+    daemon, link, cfg = _autopilot_daemon(_ReleaseFailsOnceLink, worker_factory)
+    daemon.stream.in_control = True  # an approach has just ended and its neutral tail is over
     daemon._control_until = 0.0
     period = 1.0 / cfg.link.rate_hz
     for k in range(3):
-        daemon._tick(100.0 + k * period, 100.0 + k * period)
+        daemon.stream.tick(100.0 + k * period, 100.0 + k * period)
     assert link.releases == [False, True]  # tried again on the next tick, then never again
     assert link.outputs_at_release == [(0, 0, 0)]  # neutral went out before the release
 
@@ -665,3 +677,99 @@ def test_systemd_pings_stop_when_the_capture_loop_really_hangs(worker_factory,
     frame_timeout = cfg.watchdog.frame_timeout_ms / 1e3
     late = [round(t - hung_at, 2) for t in pings.times if t > hung_at + frame_timeout + 1.0]
     assert not late, f"pinged {late} s after the capture loop hung"
+
+
+class _SlowToOpen(FakeLink):
+    """A board whose reopen blocks (a TCP peer that drops the SYN, a USB adapter re-enumerating)."""
+
+    open_delay_s = 0.0
+    opening = False
+
+    def open(self) -> None:
+        self.opening = True
+        try:
+            time.sleep(self.open_delay_s)
+            super().open()
+        finally:
+            self.opening = False
+
+
+@pytest.mark.timeout(60)
+def test_a_reconnect_that_blocks_in_open_never_stalls_the_stream(worker_factory,
+                                                                  tmp_path) -> None:
+    """Was: the reconnect held the link lock across ``open()`` (about 5 s for a ``tcp:``
+    autopilot), the stream waited on it and the systemd watchdog pings stopped."""
+    cfg = sim_config(missions=0)
+    link = _SlowToOpen(cfg.link)
+    cam = make_camera(cfg.camera, thrust=link.current_setpoint)
+    daemon = Daemon(cfg, cam, link, worker=worker_factory(cfg), telemetry=Telemetry(None))
+    stale: list[float] = []
+
+    async def go() -> int:
+        async def script() -> None:
+            while not daemon.supervisor.ok:
+                await asyncio.sleep(0.02)
+            link.open_delay_s = 1.5
+            link.silent = True  # the board goes quiet: the daemon reconnects
+            while not link.opening:
+                await asyncio.sleep(0.01)
+            link.silent = False
+            while link.opening:
+                stale.append(time.monotonic() - daemon.stream.last_tick)
+                await asyncio.sleep(0.02)
+            while not daemon.supervisor.ok:
+                await asyncio.sleep(0.02)
+            daemon.request_stop("test done")
+
+        task = asyncio.get_running_loop().create_task(script())
+        code = await daemon.run()
+        task.cancel()
+        return code
+
+    assert asyncio.run(go()) == 0
+    assert daemon.stop_reason == "test done" and daemon.stats.link_reconnects >= 1
+    assert len(stale) > 20 and max(stale) < 0.2, max(stale)  # ticking all through the open
+    assert_ends_neutral_then_disarm(link)
+
+
+class _HandBackLink(_RecordingLink):
+    """An autopilot link that records, in order, each override (neutral or not) and release."""
+
+    def __init__(self, cfg) -> None:
+        super().__init__(cfg)
+        self.calls: list[str] = []
+
+    def send(self, setpoint) -> None:
+        self.calls.append("neutral" if setpoint.is_neutral else "thrust")
+        super().send(setpoint)
+
+    def release(self) -> None:
+        self.calls.append("release")
+
+
+def _pilot_status(pilot_age: float | None, mode: int = 19) -> LinkStatus:
+    return LinkStatus(connected=True, armed=True, last_rx_age_s=0.1, detail={"heard": True},
+                      vehicle_armed=True, mode=mode, pilot_input_age_s=pilot_age)
+
+
+def test_pilot_input_in_the_neutral_tail_or_target_hands_back_without_a_1500(worker_factory
+                                                                             ) -> None:
+    """Issue 16, defect 6: was a 1 s neutral tail of 1500 overrides under the pilot's sticks,
+    and pilot input or a mode change outside APPROACH was not a takeover."""
+    daemon, link, cfg = _autopilot_daemon(_HandBackLink, worker_factory)
+    period = 1.0 / cfg.link.rate_hz
+    daemon._check_link(_pilot_status(None), 100.0)
+    daemon.stream.in_control = True  # an approach has just ended: its neutral tail runs
+    daemon._control_until = 101.0
+    daemon.stream.tick(100.0, 100.0)
+    assert link.calls == ["neutral"]  # the tail: neutral while nobody touches the sticks
+    daemon._check_link(_pilot_status(0.0), 100.0 + period)  # the pilot takes the sticks
+    assert daemon._control_until == 0.0 and daemon._pilot_hands
+    daemon.stream.tick(100.0 + 2 * period, 100.0 + 2 * period)
+    assert link.calls == ["neutral", "release"]  # the channels back at once, no 1500 first
+    assert not daemon.arming.ready_for_mission().ok  # and missions held off
+
+    daemon.mission.state = State.TARGET  # a mission under way, not yet approaching
+    daemon._check_link(_pilot_status(None, mode=2), 130.0)  # the pilot changes mode
+    assert daemon.mission.state is State.IDLE
+    assert daemon.stats.transitions[-1].reason.startswith("pilot: the pilot changed mode")

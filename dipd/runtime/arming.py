@@ -27,16 +27,12 @@ Two kinds of far end:
 
 from __future__ import annotations
 
-import json
 import logging
-import os
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 from dipd.config import LinkConfig
-from dipd.links.base import LinkStatus, ThrusterLink
+from dipd.links.base import LinkStatus
+from dipd.runtime.link_note import StateFile
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +40,8 @@ log = logging.getLogger(__name__)
 ARM_WAIT_S = 3.0
 ARM = "arm"
 DISARM = "disarm"
+#: Pilot input this recent means hands on the sticks: dipd sends no neutral override then.
+PILOT_HANDS_S = 1.0
 
 _MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 7: "CIRCLE",
           9: "SURFACE", 16: "POSHOLD", 19: "MANUAL", 20: "MOTORDETECT", 21: "SURFTRAK"}
@@ -67,48 +65,6 @@ class Verdict:
 YES = Verdict(True)
 
 
-class StateFile:
-    """Whether dipd armed the vehicle, kept where ``dipd safe-stop`` looks after a crash.
-
-    Written atomically (temporary file, then rename) on every change; failures are logged once
-    and never raised: the daemon's own stop does not depend on it.
-    """
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._warned = False
-
-    @classmethod
-    def from_config(cls, cfg: LinkConfig) -> StateFile | None:
-        """``link.state_file``, else ``$RUNTIME_DIRECTORY/link-state.json`` (systemd), else None."""
-        if cfg.state_file:
-            return cls(Path(cfg.state_file))
-        runtime = os.environ.get("RUNTIME_DIRECTORY", "").split(":")[0]
-        return cls(Path(runtime) / "link-state.json") if runtime else None
-
-    def write(self, *, armed_by_dipd: bool, link: str) -> None:
-        data = {"armed_by_dipd": armed_by_dipd, "link": link, "pid": os.getpid(),
-                "wall_time": time.time()}
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            tmp.write_text(json.dumps(data) + "\n")
-            os.replace(tmp, self.path)
-        except OSError as exc:
-            if not self._warned:
-                self._warned = True
-                log.warning("cannot write the link state file %s: %s (dipd safe-stop will not "
-                            "know whether dipd armed the vehicle)", self.path, exc)
-
-    def read_armed_by_dipd(self) -> bool:
-        """What the last daemon noted; False when there is no readable note."""
-        try:
-            data = json.loads(self.path.read_text())
-        except (OSError, ValueError):
-            return False
-        return isinstance(data, dict) and data.get("armed_by_dipd") is True
-
-
 class Arming:
     """The arming policy and the pilot's precedence for one link; see the module docstring."""
 
@@ -128,8 +84,14 @@ class Arming:
         self._was_armed_in_approach = False
         self._last_armed: bool | None = None  # the previous heartbeat's word
         self._disarming = False  # dipd asked for the disarm now in progress
-        self._pilot_disarmed = False  # disarmed by someone else: dipd never arms it again
-        self._pilot_t: float | None = None  # the pilot's last takeover or input after one
+        # Disarmed by someone else: dipd never arms it again, in this process or the next (the
+        # word is kept in the runtime note until a heartbeat shows the vehicle armed again).
+        noted = state_file.data.get("pilot_disarmed") if state_file is not None else None
+        self._pilot_disarmed = pilot_arms and noted is True
+        self._pilot_t: float | None = None  # the pilot's last input, mode change or takeover
+        self._last_mode: int | None = None  # the previous heartbeat's mode
+        self._input_t: float | None = None  # the pilot's last stick input (hands on the sticks)
+        self._taken = False  # this approach was taken over: its end disarms nothing
 
     # ------------------------------------------------------------------ inputs
 
@@ -145,25 +107,45 @@ class Arming:
             self._arm_asked_t = None
             self._set_armed_by_dipd(True)  # accepted and seen: now it is ours to disarm
         if self._last_armed is True and armed is False and not self._disarming:
-            self._pilot_disarmed = True  # not dipd's doing: the human said no
+            self._set_pilot_disarmed(True)  # not dipd's doing: the human said no
         if armed is True:
-            self._pilot_disarmed = False
+            self._set_pilot_disarmed(False)  # somebody armed it: the word is lifted
         if armed is not None:
             self._last_armed = armed
         if self.armed_by_dipd and armed is False:
             self._set_armed_by_dipd(False)  # the heartbeat confirms the disarm (whoever did it)
         if armed is False:
             self._disarming = False
+        mode_was, self._last_mode = self._last_mode, status.mode
+        if status.pilot_input_age_s is not None:
+            self._input_t = now - status.pilot_input_age_s
         if not self._approach:
-            age = status.pilot_input_age_s
-            if self._pilot_t is not None and age is not None:
-                self._pilot_t = max(self._pilot_t, now - age)  # still flying: hold off longer
-            return None
+            return self._pilot_outside_approach(status, now, mode_was)
         if armed is True:
             self._was_armed_in_approach = True
         reason = self._pilot_took_over(status, now)
         if reason is not None:
             self._pilot_t = now
+            self._taken = True
+        return reason
+
+    def _pilot_outside_approach(self, status: LinkStatus, now: float,
+                                mode_was: int | None) -> str | None:
+        """Pilot input or a mode change in any other state: a reason (the daemon ends whatever
+        mission is under way) and the hold-off restarts; a vehicle the pilot flies after an
+        approach is the pilot's, even if a disarm of dipd's went missing."""
+        reason = None
+        age = status.pilot_input_age_s
+        if age is not None and (self._pilot_t is None or now - age > self._pilot_t + 1e-6):
+            self._pilot_t = now - age
+            reason = "pilot input on the ground station's controls"
+        if status.mode is not None and mode_was is not None and status.mode != mode_was:
+            self._pilot_t = now
+            reason = f"the pilot changed mode ({mode_name(mode_was)} → {mode_name(status.mode)})"
+        if reason is not None and self.armed_by_dipd:
+            log.info("the pilot flies the vehicle dipd armed (%s): it is the pilot's now, "
+                     "dipd will not disarm it", reason)
+            self._set_armed_by_dipd(False)
         return reason
 
     def _pilot_took_over(self, status: LinkStatus, now: float) -> str | None:
@@ -256,10 +238,23 @@ class Arming:
         return []
 
     def end_approach(self) -> list[str]:
-        """Leaving APPROACH: ``disarm`` only what dipd armed (and every dipd-only board)."""
+        """Leaving APPROACH: ``disarm`` only what dipd armed (and every dipd-only board), and
+        nothing after a takeover: the pilot has the vehicle, armed as it is."""
         self._approach = False
         self._arm_asked_t = None
+        if self._taken:
+            self._taken = False
+            if self.armed_by_dipd:
+                log.info("the pilot took over the vehicle dipd armed: it stays armed")
+                self._set_armed_by_dipd(False)
+            return []
         return self._disarm_if_ours()
+
+    def pilot_active(self) -> bool:
+        """The pilot touched the controls within :data:`PILOT_HANDS_S`: no neutral override
+        may go out now (it would hold the pilot's sticks at 1500)."""
+        return self.pilot_arms and self._input_t is not None and \
+            self._status_t - self._input_t <= PILOT_HANDS_S
 
     def on_reconnect(self) -> list[str]:
         """A new connection: a disarm that may have been lost is sent again (outside APPROACH)."""
@@ -295,33 +290,18 @@ class Arming:
             self.armed_by_dipd = value
             self._note()
 
+    def _set_pilot_disarmed(self, value: bool) -> None:
+        if value != self._pilot_disarmed:
+            self._pilot_disarmed = value
+            if self.state_file is not None:
+                self.state_file.write(pilot_disarmed=value)
+
     def _note(self) -> None:
         if self.state_file is not None and self.pilot_arms:
             self.state_file.write(armed_by_dipd=self.armed_by_dipd, link=self.cfg.type)
 
 
 def read_armed_by_dipd(cfg: LinkConfig) -> bool:
-    """For ``dipd safe-stop``: did the daemon that ran last note that it armed the vehicle?"""
+    """Did the daemon that ran last note that it armed the vehicle?"""
     sf = StateFile.from_config(cfg)
     return sf.read_armed_by_dipd() if sf is not None else False
-
-
-def clear_state(cfg: LinkConfig) -> None:
-    """For ``dipd safe-stop`` after a confirmed disarm."""
-    sf = StateFile.from_config(cfg)
-    if sf is not None:
-        sf.write(armed_by_dipd=False, link=cfg.type)  # logs, never raises
-
-
-def wait_disarmed(link: ThrusterLink, timeout_s: float,
-                  clock: Callable[[], float] = time.monotonic) -> LinkStatus | None:
-    """Poll ``link`` (bounded) for the autopilot heartbeat that shows the vehicle disarmed;
-    that status, or None when none came in time."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        status = link.poll(clock())
-        if status.vehicle_armed is False:
-            return status
-        if time.monotonic() >= deadline:
-            return None
-        time.sleep(0.05)
