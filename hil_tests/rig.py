@@ -28,7 +28,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -354,16 +354,28 @@ def mission_script(grow_from: float = 1.0, grow_to: float = 4.0, end: float = 12
 
 
 def approach_script(end: float = 60.0, outage_at: float | None = None,
-                    outage_s: float | None = None) -> list[dict[str, Any]]:
+                    outage_s: float | None = None,
+                    repoint_at: Sequence[float] = ()) -> list[dict[str, Any]]:
     """A diver points at an object that stays small: the approach goes on (thrust on) until
-    ``end``; optionally the camera dies at ``outage_at`` for ``outage_s`` (None: for ever)."""
+    ``end``; optionally the camera dies at ``outage_at`` for ``outage_s`` (None: for ever).
+
+    ``repoint_at``: script times at which the diver lowers the arm for ``REPOINT_GAP_S`` and
+    points again. After a mission ends, only a new gesture starts the next one (the gate must
+    close first), so a test that expects dipd to start over after a fault gives one."""
     lm = pointing_pose(TARGET)
     rows: list[dict[str, Any]] = [{"t": 0.0, "landmarks": lm, "object": _box(START_SIZE)}]
     if outage_at is not None:
         rows.append({"t": outage_at, "landmarks": lm, "object": _box(START_SIZE),
                      "outage_s": outage_s})
+    for t in repoint_at:
+        rows.append({"t": t, "landmarks": None, "object": _box(START_SIZE)})
+        rows.append({"t": t + REPOINT_GAP_S, "landmarks": lm, "object": _box(START_SIZE)})
     rows.append({"t": end, "landmarks": lm, "object": _box(START_SIZE)})
+    rows.sort(key=lambda r: r["t"])  # stable: the outage keyframe stays before a repoint at it
     return rows
+
+
+REPOINT_GAP_S = 0.5  # the arm lowered long enough for the gate's debounce to close
 
 
 # --------------------------------------------------------------------------------------------

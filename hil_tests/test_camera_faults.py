@@ -35,14 +35,16 @@ def _last_frame_before(dipd_records: list[dict], t_event: float) -> dict:
 def test_camera_lost_mid_approach_goes_neutral_and_reopens(rig: Rig) -> None:
     needs_emulator("it times neutral on the emulator's command log")
     board = rig.start_board("serial")
-    script = rig.write_script(approach_script(outage_at=OUTAGE_AT, outage_s=1.5))
+    # After the fault the diver lowers the arm and points again: a new mission needs a new gesture.
+    script = rig.write_script(approach_script(outage_at=OUTAGE_AT, outage_s=1.5,
+                                              repoint_at=(OUTAGE_AT + 0.3,)))
     dipd = rig.start_dipd(rig.config(board, script))
     t_approach = dipd.wait_state("APPROACH", 20.0)["t"]
     stall = dipd.wait_record(lambda r: r["kind"] == "watchdog" and r["event"] == "no frames"
                              and not r["resolved"], 20.0, "the frame watchdog to trip")
     resumed = dipd.wait_record(lambda r: r["kind"] == "watchdog" and r["event"] == "no frames"
                                and r["resolved"], 15.0, "frames to come back")
-    # Frames flow again after the reopen and the mission starts over.
+    # Frames flow again after the reopen and, at the diver's new gesture, the mission starts over.
     dipd.wait_record(lambda r: r["kind"] == "transition" and r["dst"] == "APPROACH"
                      and r["t"] > resumed["t"], 20.0, "a new approach after the reopen")
     assert dipd.stop() == 0, dipd.proc.err()[-3000:]

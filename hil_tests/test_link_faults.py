@@ -44,7 +44,9 @@ def _hellos(board: Board) -> list[dict]:
 def _pull_and_replug(rig: Rig, mid_approach: bool) -> None:
     """Pull the cable (the emulator closes its pty and links a new one at the same path)."""
     board = _board(rig)
-    rows = approach_script() if mid_approach else [{"t": 0.0}, {"t": 60.0}]  # no diver: IDLE
+    # The diver points again every 3 s (a new mission needs a new gesture after the fault).
+    rows = (approach_script(repoint_at=range(3, 60, 3)) if mid_approach
+            else [{"t": 0.0}, {"t": 60.0}])  # no diver: IDLE
     dipd = rig.start_dipd(rig.config(board, rig.write_script(rows)))
     if mid_approach:
         t_approach = dipd.wait_state("APPROACH", 20.0)["t"]

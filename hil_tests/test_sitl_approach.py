@@ -116,9 +116,13 @@ def test_whole_approach_moves_motors_as_locos_mixer(rig: Rig, vehicle: Sitl) -> 
 
     moving = [s for s in gcs.servo_between(t_app, t_arr) if thrusting(s)]
     assert len(moving) >= 10, f"only {len(moving)} motor samples off 1500 during the approach"
+    # Surge pushes forward while the box is small and is 0 once it is big enough (the last
+    # frames before the arrival is declared): never backward, and forward for most of the way.
+    forward = [s for s in moving if (s.values[0] + s.values[1]) / 2 > NEUTRAL]
+    assert len(forward) >= len(moving) / 2, f"surge forward in {len(forward)} of {len(moving)}"
     for s in moving:
         m1, m2, m3 = s.values
-        assert (m1 + m2) / 2 > NEUTRAL, f"surge must push forward: {s}"
+        assert (m1 + m2) / 2 >= NEUTRAL, f"surge must never push backward: {s}"
         assert m2 > m1, f"yaw right: motor 2 (left aft) above motor 1 (right aft): {s}"
         assert m3 > NEUTRAL, f"heave down (target below centre): motor 3 above 1500: {s}"
     # Quantitatively: each sample is ArduSub's mix of a setpoint dipd streamed just before (the
