@@ -41,6 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PORT_ENV = "DIPD_HIL_PORT"  # a real device instead of the emulator
 LINK_ENV = "DIPD_HIL_LINK"  # serial (default) or mavlink: what the real device speaks
 PERIOD_S = 0.05  # link.rate_hz 20 in every rig config
+CAMERA_FPS = 30.0  # camera.fps in every rig config
 # The serial board's own timeout (sent with ARM). Above watchdog.frame_timeout_ms (500), as the
 # config check demands: the shipped default 500 equals it and is refused for a serial link.
 BOARD_TIMEOUT_MS = 800
@@ -518,7 +519,7 @@ class Rig:
             if board.kind != "sitl":  # the SITL tests say what they want, default included
                 link["mavlink"]["arm"] = True
         base: dict[str, Any] = {
-            "camera": {"source": "script", "path": str(script or ""), "fps": 30.0,
+            "camera": {"source": "script", "path": str(script or ""), "fps": CAMERA_FPS,
                        "reopen_backoff_s": 0.3, "reopen_backoff_max_s": 0.6,
                        "allow_simulated_with_real_link": True},
             "link": link,

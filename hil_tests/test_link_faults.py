@@ -11,6 +11,7 @@ from dipd.links import protocol as p
 from dipd.links.protocol import setpoint_outputs
 from hil_tests.rig import (
     BOARD_TIMEOUT_MS,
+    CAMERA_FPS,
     MARGIN_S,
     PERIOD_S,
     Board,
@@ -84,12 +85,12 @@ def _pull_and_replug(rig: Rig, mid_approach: bool) -> None:
         neutral = next(e for e in events if e["t"] > t_pull and e["event"] in ("timeout",
                                                                               "disarm"))
         assert neutral["t"] - t_pull <= BOARD_TIMEOUT_MS / 1000 + MARGIN_S
-    # Commands resume at the configured rate once reconnected (up to twice it while an
-    # approach sends each new observation at once).
+    # Commands resume at the configured rate once reconnected (plus up to one a frame while
+    # an approach sends each new observation at once).
     sps = [e["t"] for e in after if e["event"] == "setpoint"]
     assert len(sps) >= 20
     rate = (len(sps) - 1) / (sps[-1] - sps[0])
-    assert 0.85 / PERIOD_S < rate <= (2 if mid_approach else 1.15) / PERIOD_S, rate
+    assert 0.85 / PERIOD_S < rate <= 1.15 / PERIOD_S + (CAMERA_FPS if mid_approach else 0), rate
     # The loss (seen at the first failed write), the reconnect and the recovery are logged.
     assert lost["t"] - t_pull < PERIOD_S + MARGIN_S
     assert hello["t"] - lost["t"] < BACKOFF_S + 2 * PERIOD_S + MARGIN_S

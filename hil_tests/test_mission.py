@@ -8,6 +8,7 @@ import statistics
 import pytest
 
 from hil_tests.rig import (
+    CAMERA_FPS,
     MARGIN_S,
     PERIOD_S,
     Rig,
@@ -52,21 +53,18 @@ def test_full_mission(rig: Rig, link: str) -> None:
     assert cmds, "the board received no setpoints"
 
     # The configured rate, whatever the state, and no gap near the failsafe. While
-    # approaching, each new observation also goes out at once (one early send a period at
-    # most): up to twice the rate then, never three sends within a period; before it, the
-    # schedule alone.
+    # approaching, each new observation also goes out at once (one early send a frame at
+    # most): up to the rate plus the camera's frame rate then; before it, the schedule alone.
     ts = [c["t"] for c in cmds]
     gaps = [b - a for a, b in itertools.pairwise(ts)]
     assert max(gaps) < PERIOD_S + MARGIN_S, f"a {max(gaps):.3f} s hole in the stream"
-    spans = [c - a for a, c in zip(ts, ts[2:], strict=False)]
-    assert min(spans) > PERIOD_S - MARGIN_S, f"three sends within {min(spans):.3f} s"
     scheduled = [b - a for a, b in itertools.pairwise(ts)  # no observation drives these
                  if b < t_approach or a > t_arrived + PERIOD_S]
     if link == "serial":  # (an autopilot hears dipd only while it has control)
         assert len(scheduled) >= 3
         assert statistics.median(scheduled) == pytest.approx(PERIOD_S, rel=0.1)
     rate = (len(ts) - 1) / (ts[-1] - ts[0])
-    assert 0.9 / PERIOD_S < rate <= 2 / PERIOD_S, rate
+    assert 0.9 / PERIOD_S < rate <= 1 / PERIOD_S + CAMERA_FPS, rate
 
     # While approaching a target right of centre: forward and turning right.
     moving = [c for c in cmds if t_approach < c["t"] <= t_arrived and not is_neutral(c, link)]

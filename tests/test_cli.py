@@ -142,7 +142,7 @@ REPORT = {
     "tick_lateness": {"median_ms": 0.1, "p99_ms": 1.0, "samples": 20},
     "lock_wait": {"median_ms": 0.0, "p99_ms": 0.1, "samples": 20},
     "link_call": {"median_ms": 0.2, "p99_ms": 0.5, "samples": 20}, "early_setpoints": 5,
-    "frame_to_setpoint": {"median_ms": 20.0, "p99_ms": 40.0, "samples": 20},
+    "frame_to_setpoint": {"median_ms": 12.0, "p99_ms": 20.0, "samples": 20},
     "frame_to_result": {"median_ms": 15.0, "p99_ms": 30.0, "samples": 20},
     "frames_captured": 30, "frames_processed": 30, "frames_dropped": 0, "overruns": 0,
     "missions": [], "rss_mb": 200.0,
@@ -160,7 +160,7 @@ def test_missed_targets_name_each_figure() -> None:
     unmeasured = {**REPORT, "frame_to_setpoint": {"median_ms": math.nan, "p99_ms": math.nan,
                                                   "samples": 0}}
     assert bench_daemon.missed_targets(unmeasured) == [
-        "frame→setpoint p99 nan ms (target < 60 ms)"]
+        "frame→setpoint p99 nan ms (target < 25 ms)"]
 
 
 @pytest.mark.parametrize(("p99", "code"), [(1.0, 0), (9.0, 1)])

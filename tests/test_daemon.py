@@ -81,13 +81,13 @@ def test_simulated_mission_arrives_and_ends_neutral(worker_factory, tmp_path) ->
                       State.IDLE]
     assert daemon.stats.outcomes == ["arrived"]
     # Streamed at the configured rate the whole time (±15 % on a loaded machine), plus the
-    # early sends of new observations: never more than twice the rate in all.
+    # early sends of new observations: at most one per frame on top of the rate.
     sends = list(daemon.stats.send_times)
     assert (len(sends) - 1) / (sends[-1] - sends[0]) == pytest.approx(cfg.link.rate_hz,
                                                                       rel=0.15)
     sps = setpoint_events(link)
     span = sps[-1].t - sps[0].t
-    assert cfg.link.rate_hz * 0.85 < len(sps) / span <= 2 * cfg.link.rate_hz
+    assert cfg.link.rate_hz * 0.85 < len(sps) / span <= cfg.link.rate_hz + cfg.camera.fps
     assert daemon.stats.early_setpoints > 0  # observations did not wait for the tick
     # Ends in neutral, then disarm: the last setpoint before the final disarm asked for zero.
     assert_ends_neutral_then_disarm(link)

@@ -77,13 +77,20 @@ def test_the_stream_sends_a_new_observation_before_the_tick_rate_bounded() -> No
     try:
         threading.Event().wait(0.3)  # the first tick went out at start, 300 ms ago
         assert stats.setpoints == 1
-        for k in range(3):  # three observations 30 ms apart: only one passes the bound
+        for k in range(3):  # three observations 30 ms apart: each goes out at once
             state["cmd"] = Command(Setpoint(surge=0.1 * (k + 1)), 100.0 + k, in_control=True)
             stream.nudge()
             threading.Event().wait(0.03)
-        assert stats.early_setpoints == 1 and stats.setpoints == 2
-        assert list(stats.frame_to_setpoint_ms)  # measured from the early send
-        assert link.current_setpoint() == Setpoint(surge=0.1)
+        assert stats.early_setpoints == 3 and stats.setpoints == 4
+        assert len(stats.frame_to_setpoint_ms) == 3  # measured from the early sends
+        # A burst (three within a millisecond) never floods the link: the stream thread takes
+        # the newest when it wakes, and what came after waits MIN_GAP_S and goes out as one.
+        for k in range(3):
+            state["cmd"] = Command(Setpoint(surge=0.2 + 0.1 * k), 200.0 + k, in_control=True)
+            stream.nudge()
+        threading.Event().wait(0.03)
+        assert stats.early_setpoints in (4, 5) and stats.setpoints == stats.early_setpoints + 1
+        assert link.current_setpoint() == Setpoint(surge=0.4)
     finally:
         stream.stop(2.0)
     assert not stream.alive() and len(stats.send_times) >= 1

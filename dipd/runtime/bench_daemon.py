@@ -21,7 +21,7 @@ from dipd.config import Config, load_config
 from dipd.runtime.factory import build_daemon
 
 TARGET_JITTER_P99_MS = 5.0
-TARGET_LATENCY_P99_MS = 60.0
+TARGET_LATENCY_P99_MS = 25.0  # issue 16: frame → setpoint p99 on a quiet 2-core machine
 TARGET_RSS_MB = 400.0
 SIM_CONFIG = Path(__file__).resolve().parents[2] / "config" / "sim.yaml"
 

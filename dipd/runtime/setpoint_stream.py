@@ -7,11 +7,14 @@ start), not on whatever the loop is busy with.  Link calls from elsewhere (arm, 
 stop) take the same lock; a reconnect only flags the link as closed under it (:attr:`closed`)
 and reopens it outside, while the stream ticks on and leaves the link alone.
 
-A new observation need not wait for the next tick: :meth:`nudge` sends it at once, rate-bounded
-(one early send per period at most, none when the tick is due within :data:`EARLY_SKIP_S`), so
-the frame → setpoint latency loses the wait for the tick (up to a period) and the link hears at
-most twice ``link.rate_hz``.  The scheduled sends alone are the fixed-rate stream the jitter
-figures measure.
+A new observation need not wait for the next tick: :meth:`nudge` sends it at once, rate-bounded:
+one early send per new observation, at least :data:`MIN_GAP_S` after the previous send (a burst
+of observations waits that long, never floods the link), none when the tick is due within
+:data:`EARLY_SKIP_S`.  So the frame → setpoint latency loses the wait for the tick (up to a
+period) and the link hears at most ``link.rate_hz`` plus the camera's frame rate.  (One early
+send a period, the first bound tried, left one frame in three waiting for the tick at 30 fps
+and 20 Hz: a p99 of 33 ms against 14 ms for the frame's result.)  The scheduled sends alone are
+the fixed-rate stream the jitter figures measure.
 
 What to send is the daemon's (:class:`Command`, asked on every send); the stream owns the
 schedule, the hand-back of a link that streams only while dipd has control (neutral, then the
@@ -34,6 +37,7 @@ from dipd.runtime.stats import Stats
 log = logging.getLogger(__name__)
 
 EARLY_SKIP_S = 0.002  # the tick is this close: it carries the observation itself
+MIN_GAP_S = 0.005  # an early send leaves at least this long after the previous send
 RESYNC_PERIODS = 5  # this far behind (a suspended process): start the schedule again
 
 
@@ -75,7 +79,8 @@ class SetpointStream:
         self.in_control = False  # control counts as handed back only once the release went out
         self.closed = False  # set (under the lock) by a reconnect: touch nothing meanwhile
         self.last_tick = clock()
-        self._last_early: float | None = None
+        self._last_send = -float("inf")  # any send, scheduled or early
+        self._pending = False  # a new observation is waiting for MIN_GAP_S to pass
         self._measured_t: float | None = None  # the observation whose latency was taken
         # A bare lock, held while nothing is new: waiting on it is one C call with a timeout,
         # as cheap as time.sleep (a threading.Event's Python-level wait cost jitter, measured).
@@ -113,10 +118,17 @@ class SetpointStream:
         try:
             while self._running.is_set():
                 now = self.clock()
-                if next_t > now and self._nudged.acquire(timeout=next_t - now):
-                    self._early(self.clock(), next_t)  # a new observation before the tick
+                wake = next_t
+                if self._pending:  # an observation waits for the gap after the last send
+                    wake = min(wake, self._last_send + MIN_GAP_S)
+                if wake > now and self._nudged.acquire(timeout=wake - now):
+                    self._pending = True  # a new observation before the tick
                     continue
                 now = self.clock()
+                if now < next_t:
+                    self._early(now, next_t)
+                    continue
+                self._pending = False  # the tick carries the newest observation
                 self.tick(now, next_t)
                 next_t += self.period
                 if now - next_t > RESYNC_PERIODS * self.period:
@@ -125,10 +137,14 @@ class SetpointStream:
             self.hooks.fault(exc)
 
     def _early(self, now: float, next_t: float) -> None:
+        if not self._pending:
+            return
         if not self._running.is_set() or next_t - now < EARLY_SKIP_S:
+            self._pending = False
             return  # the tick is about due anyway
-        if self._last_early is not None and now - self._last_early < self.period:
-            return  # the rate bound: one early send per period
+        if now - self._last_send < MIN_GAP_S:
+            return  # the rate bound: sent just now; the loop wakes when the gap has passed
+        self._pending = False
         cmd = self.hooks.command(now)
         if cmd.in_control and cmd.frame_t is not None and cmd.frame_t != self._measured_t:
             self._turn(now, cmd, scheduled=False)
@@ -178,11 +194,11 @@ class SetpointStream:
             self.hooks.control(cmd.in_control)
         self.in_control = cmd.in_control
         if stream:
+            self._last_send = sent
             self.stats.setpoints += 1
             if scheduled:
                 self.stats.send_times.append(sent)
             else:
-                self._last_early = sent
                 self.stats.early_setpoints += 1
             if cmd.frame_t is not None and cmd.frame_t != self._measured_t:
                 # Capture of the frame → its setpoint on the wire (first send only).
