@@ -46,16 +46,17 @@ from dipd.control.approach import ApproachController
 from dipd.control.setpoint import NEUTRAL, Setpoint
 from dipd.links.base import LinkError, LinkStatus, ThrusterLink
 from dipd.runtime.arming import ARM, DISARM, Arming, StateFile
-from dipd.runtime.frozen import FrozenFrames
+from dipd.runtime.capture import Capture, CaptureHooks, LatestSlot
 from dipd.runtime.link_supervisor import LinkSupervisor
 from dipd.runtime.mission import Mission, State, Transition
 from dipd.runtime.notify import Notifier
 from dipd.runtime.perception import PerceptionWorker, WorkResult
+from dipd.runtime.perception_thread import PerceptionHooks, PerceptionThread
 from dipd.runtime.progress import ProgressMonitor
 from dipd.runtime.setpoint_stream import Command, SetpointStream, StreamHooks
 from dipd.runtime.stats import Stats
 from dipd.runtime.stop_path import StopPlan, stop_link
-from dipd.sources.camera import CameraError, CameraSource, EndOfStream, Reopener
+from dipd.sources.camera import CameraSource
 from dipd.telemetry import Fanout, Telemetry, transition_text
 
 log = logging.getLogger(__name__)
@@ -71,35 +72,6 @@ NEUTRAL_TAIL_S = 1.0
 STOP_LOCK_WAIT_S = 0.5  # the final neutral does not wait longer for a stuck link call
 REOPEN_WAIT_S = 3.0  # nor longer for a reconnect's open (each link bounds its own open)
 SIGNALS = ("SIGTERM", "SIGINT", "SIGHUP", "SIGQUIT")  # SIGHUP: the SSH session dropped
-
-
-class LatestSlot:
-    """A one-slot hand-off between threads: ``put`` replaces, ``take`` waits for the newest."""
-
-    def __init__(self) -> None:
-        self._cond = threading.Condition()
-        self._item: Any = None
-        self.dropped = 0  # items replaced before anyone took them
-        self.put_count = 0
-
-    def put(self, item: Any) -> None:
-        with self._cond:
-            if self._item is not None:
-                self.dropped += 1
-            self._item = item
-            self.put_count += 1
-            self._cond.notify()
-
-    def take(self, timeout: float) -> Any:
-        with self._cond:
-            if self._item is None:
-                self._cond.wait(timeout)
-            item, self._item = self._item, None
-            return item
-
-    def wake(self) -> None:
-        with self._cond:
-            self._cond.notify_all()
 
 
 class Daemon:
@@ -132,10 +104,7 @@ class Daemon:
         self._running = threading.Event()
         self._setpoint: Setpoint = NEUTRAL
         self._setpoint_frame_t: float | None = None  # capture time of the observation behind it
-        self._last_frame_t: float | None = None
-        self._last_frame_wall: float = clock()
         self._frame_watchdog_tripped = False
-        self._end_of_stream = False
         self._link_pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="dipd-link")
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop_event: asyncio.Event | None = None
@@ -143,10 +112,8 @@ class Daemon:
                              state_file=StateFile.from_config(cfg.link))
         self._waiting = ""  # why no mission may start now ("" = it may); logged on change
         self._pilot_hands = False  # the pilot's hands on the sticks now (Arming.pilot_active)
-        self._frozen = FrozenFrames(cfg.watchdog.frozen_frame_diff)
         self._frozen_tripped = False
         self._progress = ProgressMonitor(cfg.control)
-        self._capture_beat = clock()  # the capture loop's last turn (also while it waits)
         self._link_ever_opened = False
         self._stopping = False
         self._reopened = threading.Event()  # no reconnect in progress
@@ -156,6 +123,13 @@ class Daemon:
         self._last_link_record = 0.0
         self._link_lock = threading.Lock()
         self._threads: list[threading.Thread] = []
+        self.capture = Capture(cfg, camera, self._slot, CaptureHooks(
+            end_of_stream=self.request_stop,
+            fault=lambda exc: self._post(self._fault, exc)), self.stats, clock=clock)
+        self.perception = PerceptionThread(self.worker, self._slot, PerceptionHooks(
+            job=lambda: (self.mission.state, self.mission.target_box),
+            result=lambda res: self._post(self._on_result, res),
+            fault=lambda exc: self._post(self._fault, exc)), self.stats)
         self.supervisor = LinkSupervisor(cfg.link, clock())
         self.stream = SetpointStream(
             link, self._link_lock, cfg.link.rate_hz, StreamHooks(
@@ -229,8 +203,8 @@ class Daemon:
                              control=dataclasses.asdict(self.cfg.control))  # for dipd plot
         self._running.set()
         self._threads = [
-            threading.Thread(target=self._capture_thread, name="dipd-capture", daemon=True),
-            threading.Thread(target=self._perception_thread, name="dipd-perception", daemon=True),
+            threading.Thread(target=part.run, args=(self._running,), name=part.name, daemon=True)
+            for part in (self.capture, self.perception)
         ]
         self.stream.start()
         for t in self._threads:
@@ -276,79 +250,6 @@ class Daemon:
         self.notifier.close()
 
     # ------------------------------------------------------------------ threads
-
-    def _capture_thread(self) -> None:
-        reopen = Reopener.from_config(self.cfg.camera, clock=self.clock)
-        opened = False
-        timeout = self.cfg.watchdog.frame_timeout_ms / 1e3
-        last = self.clock()
-        while self._running.is_set():
-            self._capture_beat = self.clock()
-            try:
-                if not opened:
-                    if reopen.pending and not reopen.due():
-                        time.sleep(min(0.05, reopen.seconds_left()))
-                        continue
-                    self.camera.open()
-                    opened = True
-                    if reopen.pending:
-                        self.stats.camera_reopens += 1
-                        log.info("camera %s reopened after %d failed attempt(s)",
-                                 self.camera.name, reopen.attempts)
-                    reopen.succeeded()
-                    self._frozen.reset()
-                    last = self.clock()
-                    if self.stats.frames == 0:  # the frame watchdog starts with the camera
-                        self._last_frame_wall = last
-                frame = self.camera.read(min(0.2, timeout))
-                if frame is None:
-                    waited = self.clock() - last
-                    if waited > timeout:  # a hung device: close it and start again
-                        raise CameraError(f"{self.camera.name}: no frame for {waited:.2f} s")
-                    continue
-                last = self.clock()
-                self.stats.frames += 1
-                self._last_frame_t = frame.t
-                self._last_frame_wall = self.clock()
-                if self.cfg.watchdog.frozen_frame_ms:  # off: no thumbnails to make
-                    self._frozen.add(frame.image, last)
-                self._slot.put(frame)
-            except EndOfStream:
-                log.info("camera %s: end of stream", self.camera.name)
-                self._end_of_stream = True
-                self.request_stop("end of the input stream")
-                return
-            except CameraError as exc:
-                with contextlib.suppress(Exception):
-                    self.camera.close()
-                self._camera_failed(exc, opened, reopen)
-                opened = False
-            except Exception as exc:  # a bug, not a camera fault: stop safely, systemd restarts
-                self._post(self._fault, exc)
-                return
-
-    def _camera_failed(self, exc: CameraError, opened: bool, reopen: Reopener) -> None:
-        """Schedule the next open: a fresh loss waits the initial backoff, a retry doubles it."""
-        if opened or not reopen.pending:
-            log.warning("camera lost: %s; reopening in %.1f s", exc,
-                        self.cfg.camera.reopen_backoff_s)
-            reopen.lost()
-        else:
-            log.warning("camera still unavailable: %s; next try in %.1f s", exc, reopen.failed())
-
-    def _perception_thread(self) -> None:
-        while self._running.is_set():
-            frame = self._slot.take(0.1)
-            if frame is None:
-                continue
-            state, box = self.mission.state, self.mission.target_box
-            try:
-                res = self.worker.process(frame, state, box)
-            except Exception as exc:
-                self._post(self._fault, exc)
-                return
-            self.stats.processed += 1
-            self._post(self._on_result, res)
 
     def _post(self, fn: Callable[..., None], *args: Any) -> None:
         loop = self._loop
@@ -641,7 +542,7 @@ class Daemon:
         while True:
             await asyncio.sleep(0.02)
             now = self.clock()
-            frame_age = now - self._last_frame_wall
+            frame_age = now - self.capture.last_frame_wall
             if frame_age > frame_timeout and not self._frame_watchdog_tripped:
                 self._frame_watchdog_tripped = True
                 self.stats.frame_watchdog_trips += 1
@@ -666,7 +567,7 @@ class Daemon:
                 # Alive: each loop turns.  A missing camera is a logged wait (the capture loop
                 # still turns, reopening it), not a hang to be killed and restarted forever.
                 waiting_for_camera = self._frame_watchdog_tripped
-                healthy = (now - self._capture_beat <= frame_timeout
+                healthy = (now - self.capture.beat <= frame_timeout
                            and (waiting_for_camera
                                 or now - self._last_processed <= frame_timeout)
                            and stale <= max(4 * period, 0.25))
@@ -692,7 +593,7 @@ class Daemon:
         limit_ms = self.cfg.watchdog.frozen_frame_ms
         if not limit_ms:
             return
-        frozen_s = self._frozen.frozen_for(now)
+        frozen_s = self.capture.frozen.frozen_for(now)
         if frozen_s * 1e3 > limit_ms and not self._frozen_tripped:
             self._frozen_tripped = True
             self.stats.frozen_trips += 1
