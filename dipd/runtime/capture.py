@@ -75,13 +75,15 @@ class Capture:
     name = "dipd-capture"
 
     def __init__(self, cfg: Config, camera: CameraSource, slot: LatestSlot, hooks: CaptureHooks,
-                 stats: Stats, *, clock: Callable[[], float] = time.monotonic) -> None:
+                 stats: Stats, *, clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
         self.cfg = cfg
         self.camera = camera
         self.slot = slot
         self.hooks = hooks
         self.stats = stats
         self.clock = clock
+        self.sleep = sleep  # the wait between reopen polls (a test's fake clock advances)
         self.frozen = FrozenFrames(cfg.watchdog.frozen_frame_diff)
         self.beat = clock()  # the loop's last turn (also while it waits to reopen)
         self.last_frame_t: float | None = None  # the last frame's capture time
@@ -99,7 +101,7 @@ class Capture:
             try:
                 if not opened:
                     if reopen.pending and not reopen.due():
-                        time.sleep(min(REOPEN_POLL_S, reopen.seconds_left()))
+                        self.sleep(min(REOPEN_POLL_S, reopen.seconds_left()))
                         continue
                     self.camera.open()
                     opened = True

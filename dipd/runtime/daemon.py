@@ -1,9 +1,11 @@
 """The dipd daemon: one asyncio process around a capture thread and a perception thread.
 
-* The capture thread reads the camera and leaves only the newest frame in a one-slot hand-off
-  (older, unprocessed frames are dropped and counted); a lost camera is reopened with backoff.
-* The perception thread takes the newest frame, runs what the mission's state needs
-  (:mod:`dipd.runtime.perception`) and posts the result to the event loop.
+* The capture thread (:class:`~dipd.runtime.capture.Capture`) reads the camera and leaves only
+  the newest frame in a one-slot hand-off (older, unprocessed frames are dropped and counted); a
+  lost camera is reopened with backoff.
+* The perception thread (:class:`~dipd.runtime.perception_thread.PerceptionThread`) takes the
+  newest frame, runs what the mission's state needs (:mod:`dipd.runtime.perception`) and posts
+  the result to the event loop.
 * The event loop feeds the :class:`~dipd.runtime.mission.Mission` and runs the approach
   controller on each new observation; the :class:`~dipd.runtime.setpoint_stream.
   SetpointStream` thread sends setpoints at a fixed rate, also when they do not change (the
