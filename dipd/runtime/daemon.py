@@ -22,7 +22,8 @@
   pushing → neutral, IDLE; a silent link → neutral and reconnect; a late control tick →
   counted and logged; a setpoint stream that stops ticking → a fault.  systemd's watchdog is
   pinged while the capture, perception and control loops run (a camera that is gone is a
-  logged wait, not a hang).
+  logged wait, not a hang).  The decisions on frames, the stream and the ping are
+  :class:`~dipd.runtime.watchdogs.Watchdogs`'; the daemon acts on them.
 * SIGTERM/SIGINT/SIGHUP/SIGQUIT: the one stop path (:mod:`dipd.runtime.stop_path`), exit 0.
   Any unhandled error: the same stop, then a non-zero exit so systemd restarts the service.
 """
@@ -58,6 +59,7 @@ from dipd.runtime.progress import ProgressMonitor
 from dipd.runtime.setpoint_stream import Command, SetpointStream, StreamHooks
 from dipd.runtime.stats import Stats
 from dipd.runtime.stop_path import StopPlan, stop_link
+from dipd.runtime.watchdogs import Reading, Watchdogs, WatchdogVerdict
 from dipd.sources.camera import CameraSource
 from dipd.telemetry import Fanout, Telemetry, transition_text
 
@@ -106,7 +108,6 @@ class Daemon:
         self._running = threading.Event()
         self._setpoint: Setpoint = NEUTRAL
         self._setpoint_frame_t: float | None = None  # capture time of the observation behind it
-        self._frame_watchdog_tripped = False
         self._link_pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="dipd-link")
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop_event: asyncio.Event | None = None
@@ -114,7 +115,6 @@ class Daemon:
                              state_file=StateFile.from_config(cfg.link))
         self._waiting = ""  # why no mission may start now ("" = it may); logged on change
         self._pilot_hands = False  # the pilot's hands on the sticks now (Arming.pilot_active)
-        self._frozen_tripped = False
         self._progress = ProgressMonitor(cfg.control)
         self._link_ever_opened = False
         self._stopping = False
@@ -133,6 +133,8 @@ class Daemon:
             result=lambda res: self._post(self._on_result, res),
             fault=lambda exc: self._post(self._fault, exc)), self.stats)
         self.supervisor = LinkSupervisor(cfg.link, clock())
+        self.watchdogs = Watchdogs(cfg.watchdog, cfg.link.rate_hz, self.notifier.watchdog_s / 2
+                                   if self.notifier.watchdog_s else None)
         self.stream = SetpointStream(
             link, self._link_lock, cfg.link.rate_hz, StreamHooks(
                 command=self._command,
@@ -310,7 +312,7 @@ class Daemon:
         """Why no mission may start now (link, arming, mode, ground station, camera)."""
         if not self.supervisor.ok:
             why = "waiting for the thruster link"
-        elif self._frozen_tripped:
+        elif self.watchdogs.frozen_tripped:
             why = "waiting: the camera repeats the same picture"
         else:
             verdict = self.arming.ready_for_mission()
@@ -537,74 +539,46 @@ class Daemon:
         log.info("link %s reopened", self.link.name)
 
     async def _watchdog_loop(self) -> None:
-        frame_timeout = self.cfg.watchdog.frame_timeout_ms / 1e3
-        ping_every = self.notifier.watchdog_s / 2 if self.notifier.watchdog_s else None
-        last_ping = 0.0
-        period = 1.0 / self.cfg.link.rate_hz
+        """Each turn: what :class:`~dipd.runtime.watchdogs.Watchdogs` decides, and the
+        mission's timeouts."""
         while True:
             await asyncio.sleep(0.02)
             now = self.clock()
-            frame_age = now - self.capture.last_frame_wall
-            if frame_age > frame_timeout and not self._frame_watchdog_tripped:
-                self._frame_watchdog_tripped = True
-                self.stats.frame_watchdog_trips += 1
-                log.warning("frame watchdog: no frame for %.2f s: neutral, IDLE (the capture "
-                            "thread reopens the camera)", frame_age)
-                self._end_mission(f"frame watchdog: no frame for {frame_age:.2f} s", now)
-                self.telemetry.write("watchdog", now, event="no frames", resolved=False)
-                self.notifier.status(f"{self._status_text()}; waiting for the camera "
-                                     "(reopening it)")
-            elif frame_age <= frame_timeout and self._frame_watchdog_tripped:
-                self._frame_watchdog_tripped = False
-                log.info("frame watchdog: frames again")
-                self.telemetry.write("watchdog", now, event="no frames", resolved=True)
-                self.notifier.status(self._status_text())
-            self._check_frozen(now)
+            v = self.watchdogs.check(Reading(
+                frame_wall=self.capture.last_frame_wall, capture_beat=self.capture.beat,
+                frozen_s=self.capture.frozen.frozen_for(now), processed=self._last_processed,
+                stream_alive=self.stream.alive(), stream_tick=self.stream.last_tick,
+                running=self._running.is_set()), now)
+            self._on_watchdogs(v, now)
             tr = self.mission.tick(now)
             if tr is not None:
                 self._record_and_arm(tr)
-            self._check_stream(now)
-            stale = now - self.stream.last_tick
-            if ping_every is not None and now - last_ping >= ping_every:
-                # Alive: each loop turns.  A missing camera is a logged wait (the capture loop
-                # still turns, reopening it), not a hang to be killed and restarted forever.
-                waiting_for_camera = self._frame_watchdog_tripped
-                healthy = (now - self.capture.beat <= frame_timeout
-                           and (waiting_for_camera
-                                or now - self._last_processed <= frame_timeout)
-                           and stale <= max(4 * period, 0.25))
-                if healthy:
-                    self.notifier.watchdog()
-                    last_ping = now
+            if v.stream_fault:
+                raise RuntimeError(v.stream_fault)
+            if v.ping:  # alive: each loop turns (a missing camera is a logged wait)
+                self.notifier.watchdog()
 
-    def _check_stream(self, now: float) -> None:
-        """A setpoint stream that died or stopped ticking is a fault (the far end's failsafe
-        would otherwise be the only thing left)."""
-        if not self._running.is_set():
-            return
-        if not self.stream.alive():
-            raise RuntimeError("the setpoint stream thread is gone")
-        stale_ms = (now - self.stream.last_tick) * 1e3
-        limit_ms = self.cfg.watchdog.stream_timeout_ms
-        if stale_ms > limit_ms:
-            raise RuntimeError(f"the setpoint stream has not ticked for {stale_ms:.0f} ms "
-                               f"(watchdog.stream_timeout_ms {limit_ms})")
-
-    def _check_frozen(self, now: float) -> None:
-        """Frames that stopped changing: a camera fault of its own (neutral, IDLE)."""
-        limit_ms = self.cfg.watchdog.frozen_frame_ms
-        if not limit_ms:
-            return
-        frozen_s = self.capture.frozen.frozen_for(now)
-        if frozen_s * 1e3 > limit_ms and not self._frozen_tripped:
-            self._frozen_tripped = True
+    def _on_watchdogs(self, v: WatchdogVerdict, now: float) -> None:
+        """A lost camera and a frozen picture: neutral, IDLE, recorded once each way."""
+        if v.frames_lost is not None:
+            self.stats.frame_watchdog_trips += 1
+            log.warning("frame watchdog: no frame for %.2f s: neutral, IDLE (the capture "
+                        "thread reopens the camera)", v.frames_lost)
+            self._end_mission(f"frame watchdog: no frame for {v.frames_lost:.2f} s", now)
+            self.telemetry.write("watchdog", now, event="no frames", resolved=False)
+            self.notifier.status(f"{self._status_text()}; waiting for the camera "
+                                 "(reopening it)")
+        elif v.frames_back:
+            log.info("frame watchdog: frames again")
+            self.telemetry.write("watchdog", now, event="no frames", resolved=True)
+            self.notifier.status(self._status_text())
+        if v.frozen is not None:
             self.stats.frozen_trips += 1
             log.warning("camera %s repeats the same picture for %.1f s (a stuck driver or a "
-                        "covered lens): neutral, IDLE", self.camera.name, frozen_s)
-            self._end_mission(f"camera frozen: the same picture for {frozen_s:.1f} s", now)
+                        "covered lens): neutral, IDLE", self.camera.name, v.frozen)
+            self._end_mission(f"camera frozen: the same picture for {v.frozen:.1f} s", now)
             self.telemetry.write("watchdog", now, event="frozen frames", resolved=False)
-        elif frozen_s == 0.0 and self._frozen_tripped:
-            self._frozen_tripped = False
+        elif v.frozen_over:
             log.info("camera %s: the picture changes again", self.camera.name)
             self.telemetry.write("watchdog", now, event="frozen frames", resolved=True)
 
