@@ -182,7 +182,15 @@ def test_stop_sends_neutral_then_disarm(board: PtyBoard, link: SerialLink) -> No
     wait_for(lambda: board.events("disarm")[1:], what="the final DISARM")
     cmds = [e for e in board.events() if e.event in ("setpoint", "disarm", "arm")]
     assert [c.event for c in cmds[-2:]] == ["setpoint", "disarm"]
-    assert cmds[-2].requested == (0, 0, 0) and cmds[-2].result == "ok"
+    # The stop's neutral is the first command after the thrust, applied while armed; a stop
+    # that saw no confirmation in time sends its steps again (that neutral then finds the board
+    # disarmed already: "not_armed"), and nothing after the thrust asks for any.
+    last_thrust = max(i for i, c in enumerate(cmds) if c.event == "setpoint"
+                      and c.requested != (0, 0, 0))
+    stop = cmds[last_thrust + 1:]
+    assert stop[0].event == "setpoint" and stop[0].requested == (0, 0, 0)
+    assert stop[0].result == "ok"
+    assert all(c.requested == (0, 0, 0) for c in stop if c.event == "setpoint")
     assert board.board.outputs == (0, 0, 0) and not board.board.armed
     with pytest.raises(LinkError, match=board.path):
         link.send(NEUTRAL)
