@@ -60,14 +60,20 @@ PYTEST_ARGS ?=
 # naming no test, so that a rename cannot empty one.
 define two_stages
 	rc=0; \
-	$(PY) -m pytest -q -n $(1) --dist loadgroup -m "$(2)not timing" $(PYTEST_ARGS) || rc=$$?; \
-	$(PY) -m pytest -q -m "$(2)timing" $(PYTEST_ARGS) || rc=$$?; \
+	$(PYTEST) -q -n $(1) --dist loadgroup -m "$(2)not timing" $(PYTEST_ARGS) || rc=$$?; \
+	$(PYTEST) -q -m "$(2)timing" $(PYTEST_ARGS) || rc=$$?; \
 	exit $$rc
 endef
 
+# The suites start some 60 Python processes (xdist workers, the HIL daemons, the CLI tests).
+# Where the host sets PYTHONDONTWRITEBYTECODE, each of them compiles dipd again and pytest
+# rewrites every test module's asserts again: 8.4 s of collection per pytest process instead of
+# 3.5 s. The tests write bytecode (into the __pycache__ folders .gitignore names) whatever it says.
+PYTEST := env -u PYTHONDONTWRITEBYTECODE $(PY) -m pytest
+
 ## hil: the hardware-in-the-loop suite alone (DIPD_HIL_PORT=/dev/ttyACM0: a real board; docs/hil.md)
 hil: $(STAMP)
-	$(PY) -m pytest hil_tests
+	$(PYTEST) hil_tests
 
 lint: $(STAMP)
 	$(PY) -m ruff check dipd tests tools hil_tests

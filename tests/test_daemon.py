@@ -27,6 +27,7 @@ from dipd.runtime.mission import State
 from dipd.runtime.perception import PerceptionWorker
 from dipd.sources.camera import CameraFrame, CameraSource
 from dipd.sources.factory import make_camera
+from dipd.sources.sim import SimCamera, SimParams
 
 ROOT = Path(__file__).resolve().parents[1]
 SIM = load_config(ROOT / "config" / "sim.yaml")
@@ -44,8 +45,9 @@ def worker_factory(blazepose):
     return lambda cfg: PerceptionWorker(cfg, pose=blazepose)
 
 
-def make_daemon(cfg: Config, worker_factory, tmp_path: Path, camera: CameraSource | None = None):
-    link = FakeLink(cfg.link)
+def make_daemon(cfg: Config, worker_factory, tmp_path: Path, camera: CameraSource | None = None,
+                link: FakeLink | None = None):
+    link = link or FakeLink(cfg.link)
     cam = camera or make_camera(cfg.camera, thrust=link.current_setpoint)
     tel = Telemetry(tmp_path / "telemetry.jsonl")
     return Daemon(cfg, cam, link, worker=worker_factory(cfg), telemetry=tel), link
@@ -68,6 +70,14 @@ def assert_ends_neutral_then_disarm(link: FakeLink) -> None:
     assert link.board.outputs == (0, 0, 0) and not link.board.armed
 
 
+def near_buoy(cfg: Config, link) -> SimCamera:
+    """The simulated scene with its buoy at 2.5 m instead of 5 m: the same whole mission in
+    real time (gate, pose, target, approach, arrival), in 8 s instead of 15 s, because the
+    approach's surge is capped at 0.3 (control.surge.output_limit)."""
+    return SimCamera(cfg.camera, thrust=link.current_setpoint,
+                     params=SimParams(object_distance_m=2.5))
+
+
 def setpoint_events(link: FakeLink) -> list:
     return [e for e in link.commands if e.event.startswith("setpoint")]
 
@@ -75,7 +85,9 @@ def setpoint_events(link: FakeLink) -> list:
 @pytest.mark.timeout(120)
 def test_simulated_mission_arrives_and_ends_neutral(worker_factory, tmp_path) -> None:
     cfg = sim_config()
-    daemon, link = make_daemon(cfg, worker_factory, tmp_path)
+    link = FakeLink(cfg.link)
+    daemon, link = make_daemon(cfg, worker_factory, tmp_path, camera=near_buoy(cfg, link),
+                               link=link)
     assert run(daemon, stop_after=90) == 0
     states = [daemon.stats.transitions[0].src] + [t.dst for t in daemon.stats.transitions]
     assert states == [State.IDLE, State.POINTING, State.POSE, State.TARGET, State.APPROACH,
@@ -355,8 +367,8 @@ def test_autopilot_link_without_arming_streams_only_while_in_control(worker_fact
         base.link, mavlink=dataclasses.replace(base.link.mavlink, arm=False)))
     cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, type="mavlink"))
     link = _RecordingLink(cfg.link)
-    cam = make_camera(cfg.camera, thrust=link.current_setpoint)
-    daemon = Daemon(cfg, cam, link, worker=worker_factory(cfg), telemetry=Telemetry(None))
+    daemon = Daemon(cfg, near_buoy(cfg, link), link, worker=worker_factory(cfg),
+                    telemetry=Telemetry(None))
     link.daemon = daemon
     assert run(daemon, stop_after=90) == 0
     assert daemon.stats.outcomes == ["arrived"]
