@@ -100,14 +100,16 @@ def _keep_sitl_runs_together(items: list[pytest.Item], groups: dict[Any, list[py
     every xdist worker collects the same order): a serial run boots each SITL once."""
     if len(groups) < 2:
         return
-    first = {key: min(items.index(i) for i in group) for key, group in groups.items()}
-    moved = {id(i) for group in groups.values() for i in group}
+    group_of = {id(i): key for key, group in groups.items() for i in group}
+    placed: set[Any] = set()
     ordered: list[pytest.Item] = []
-    for index, item in enumerate(items):
-        for key in [k for k, at in first.items() if at == index]:
-            ordered.extend(groups[key])
-        if id(item) not in moved:
+    for item in items:
+        key = group_of.get(id(item))
+        if key is None:
             ordered.append(item)
+        elif key not in placed:  # the group's first test: the whole group goes here
+            placed.add(key)
+            ordered.extend(groups[key])
     items[:] = ordered
 
 
@@ -135,7 +137,6 @@ class SitlPool:
     def __init__(self) -> None:
         self.key: tuple[str, tuple[tuple[str, float], ...]] | None = None
         self.running: Sitl | None = None
-        self.boots = 0
 
     def get(self, firmware: str, params: Mapping[str, float]) -> Sitl:
         key = (firmware, tuple(sorted(params.items())))
@@ -146,7 +147,6 @@ class SitlPool:
         s = Sitl(firmware, dict(params))
         s.start()
         self.key, self.running = key, s
-        self.boots += 1
         return s
 
     def close(self) -> None:

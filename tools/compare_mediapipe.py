@@ -131,13 +131,9 @@ def same_roi_agreement(frames: list[np.ndarray], ours: Any) -> dict[str, list[fl
     the body is out of the frame the model's guess for the hidden limbs moves by pixels per
     tenth of a pixel of ROI).
     """
-    from dipd.config import Config
     from dipd.perception.blazepose import Roi, roi_from_keypoints
-    from dipd.perception.filters import OneEuroFilter
 
-    cfg = Config().pose
-    lmk_filter = OneEuroFilter(cfg.landmark_min_cutoff, cfg.landmark_beta,
-                               cfg.landmark_derivative_cutoff)
+    ours.reset()  # its filters, run below as its video mode runs them (BlazePose._smooth)
     out: dict[str, list[float]] = {"model": [], "roi": [], "filters": []}
     h, w = frames[0].shape[:2]
 
@@ -151,7 +147,7 @@ def same_roi_agreement(frames: list[np.ndarray], ours: Any) -> dict[str, list[fl
             res = graph.process({"image": cv2.cvtColor(f, cv2.COLOR_BGR2RGB)})
             if res.pose_rect is None or res.unfiltered_pose_landmarks is None:
                 prev_aux = None
-                lmk_filter.reset()
+                ours.reset()
                 continue
             r = res.pose_rect
             roi = Roi(r.x_center * w, r.y_center * h, r.width * w, r.rotation)
@@ -163,10 +159,11 @@ def same_roi_agreement(frames: list[np.ndarray], ours: Any) -> dict[str, list[fl
                 out["roi"].append(max(abs(from_aux.cx - roi.cx), abs(from_aux.cy - roi.cy),
                                       abs(from_aux.size - roi.size)))
             if res.pose_detection is not None:
-                lmk_filter.reset()
-            raw_aux = px(res.unfiltered_auxiliary_landmarks)
-            scale = 2.0 * float(np.hypot(*(raw_aux[1] - raw_aux[0])))
-            smoothed = lmk_filter(px(res.unfiltered_pose_landmarks, z=True), k / 30.0, 1 / scale)
+                ours.reset()
+            body = np.zeros((33, 5))
+            body[:, :3] = px(res.unfiltered_pose_landmarks, z=True)
+            body[:, 3] = [p.visibility for p in res.unfiltered_pose_landmarks.landmark]
+            smoothed, _aux = ours._smooth(body, px(res.unfiltered_auxiliary_landmarks), k / 30.0)
             out["filters"].append(float(np.abs(smoothed[:, :2] - px(res.pose_landmarks)).max()))
             prev_aux = px(res.auxiliary_landmarks)
     return out
