@@ -20,7 +20,6 @@ class CameraConfig:
     source: Literal["v4l2", "file", "sim", "script"] = setting(
         "v4l2", "v4l2: a camera device; file: a video or image folder; sim: the simulated scene; "
         "script: frames rendered from a JSONL observation script (tests, docs/hil.md)",
-        choices=("v4l2", "file", "sim", "script"),
     )
     device: str = setting("/dev/video0", "V4L2 device (source v4l2)")
     width: int = setting(640, "frame width requested from the device / rendered by sim", min=16)
@@ -43,7 +42,6 @@ class CameraConfig:
     sim_scene: Literal["buoy", "intruder"] = setting(
         "buoy", "sim: buoy (a diver points at a buoy); intruder: the same, and a second diver "
         "swims into the path during the approach (it must end: outcome person)",
-        choices=("buoy", "intruder"),
     )
     allow_simulated_with_real_link: bool = setting(
         False,

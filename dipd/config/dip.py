@@ -16,14 +16,12 @@ class DipConfig:
         "right",
         "pointing arm: the diver's own right (the paper's assumption), left, or auto (the more "
         "extended and more visible arm)",
-        choices=("right", "left", "auto"),
     )
     shape: Literal["paper", "perpendicular"] = setting(
         "perpendicular",
         "area-of-interest triangle: perpendicular (base at right angles to the forearm, never "
         "collapses; holds the object in 85 % of simulated scenes against 70 %, docs/eval.md) "
         "or paper (the paper's vertical base)",
-        choices=("paper", "perpendicular"),
     )
     scale_factor: float = setting(
         10.0, "sf: forearm extension ext = w + sf·(w − e)", gt=0.0, max=100.0

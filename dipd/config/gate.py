@@ -18,14 +18,13 @@ class SsdGateConfig:
         "output layout: tf = TF Object Detection API (boxes [N,4] ymin,xmin,ymax,xmax "
         "normalised, scores [N], classes [N], optional num_detections); torchvision = "
         "boxes [N,4] x1,y1,x2,y2 in input pixels, scores [N], labels [N]",
-        choices=("tf", "torchvision"),
     )
     input_width: int = setting(300, "model input width", min=8)
     input_height: int = setting(300, "model input height", min=8)
     channels_first: bool = setting(False, "NCHW input (torchvision) instead of NHWC (TF)")
     rgb: bool = setting(True, "feed RGB (false: BGR)")
     input_dtype: Literal["float32", "uint8"] = setting(
-        "float32", "input tensor type", choices=("float32", "uint8")
+        "float32", "input tensor type"
     )
     mean: tuple[float, float, float] = setting(
         (0.0, 0.0, 0.0), "subtracted per channel after scaling to [0, 1] (float32 input)"
@@ -65,7 +64,6 @@ class GateConfig:
 
     type: Literal["pose", "ssd"] = setting(
         "pose", "pose: from the arm's pose (default); ssd: a pointing-diver detector model",
-        choices=("pose", "ssd"),
     )
     k: int = setting(3, "debounce: the gate opens when k of the last n frames say pointing", min=1)
     n: int = setting(5, "debounce window in frames", min=1)

@@ -41,7 +41,6 @@ class CudaOptions:
     cudnn_conv_algo_search: Literal["EXHAUSTIVE", "HEURISTIC", "DEFAULT"] = setting(
         "EXHAUSTIVE", "how cuDNN picks convolution algorithms: EXHAUSTIVE (onnxruntime's "
         "default: fastest inference, slowest start), HEURISTIC or DEFAULT",
-        choices=("EXHAUSTIVE", "HEURISTIC", "DEFAULT"),
     )
     gpu_mem_limit: int = setting(0, "bytes of GPU memory onnxruntime's arena may take (0 = no "
                                  "limit)", min=0, max=64 * 1024**3)
@@ -66,7 +65,6 @@ class RuntimeConfig:
         "fp32",
         "landmark network weights and activations: fp32 (MediaPipe's model) or int8 (its "
         "<name>.int8.onnx beside it, built by make models-int8; docs/eval.md has its parity)",
-        choices=("fp32", "int8"),
     )
     tensorrt: TensorrtOptions = field(
         default_factory=TensorrtOptions,

@@ -128,7 +128,6 @@ class LinkConfig:
         "mavlink",
         "mavlink: ArduSub on a Pixhawk (the real LoCO); serial: a raw board (docs/protocol.md); "
         "can: DroneCAN ESCs; fake: an in-process board (tests, simulation)",
-        choices=("fake", "serial", "mavlink", "can"),
     )
     rate_hz: float = setting(20.0, "setpoint stream rate, also when nothing changes", min=1.0,
                              max=200.0)

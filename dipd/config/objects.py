@@ -17,11 +17,10 @@ class ObjectsConfig:
         "pointed: keypoints grouped into objects, scored by strength × how likely a human points "
         "that far off (docs/eval.md); sift: strongest keypoint (the paper's rule); canny: "
         "longest edge contour",
-        choices=("pointed", "sift", "canny"),
     )
     candidates: Literal["clusters", "keypoints"] = setting(
         "clusters", "pointed: candidates are clusters of SIFT keypoints (objects) or single "
-        "keypoints", choices=("clusters", "keypoints"),
+        "keypoints",
     )
     cluster_radius: float = setting(
         0.8, "pointed: keypoints within this many forearm lengths of a cluster's seed join it",

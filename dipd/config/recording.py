@@ -16,7 +16,7 @@ class TelemetryConfig:
     """Logs and the JSONL telemetry stream."""
 
     log_level: Literal["debug", "info", "warning", "error"] = setting(
-        "info", "log level", choices=("debug", "info", "warning", "error")
+        "info", "log level"
     )
     path: str = setting(
         "", "JSONL telemetry (state, observations, setpoints, timings): a FILE.jsonl holds this "

@@ -18,7 +18,6 @@ class TrackerConfig:
         "follows the object's own); flow: corners followed by optical flow, the box scaled by "
         "the similarity they fit; camshift: the target's hue histogram (its box grows into "
         "same-coloured background)",
-        choices=("template", "flow", "camshift"),
     )
     max_stale_frames: int = setting(
         0, "track lost after this many frames in a row byte-identical to the last new one (a "
