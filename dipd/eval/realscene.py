@@ -338,7 +338,10 @@ def default_variants() -> list[Variant]:
                                                  exclude_body=False, exclude_persons=False)),
         ("pointed: clusters × prior", _objects(**plain, exclude_body=False,
                                                exclude_persons=False)),
-        ("pointed: ... body out (the old default)", _objects(**plain, exclude_body=True)),
+        # The default before ÷ distance, × contrast and the first along the line, but with
+        # today's person rule and hand's reach (objects.hand_reach), which it did not have.
+        ("pointed: ... the old default + person rule",
+         _objects(**plain, exclude_body=True)),
         ("pointed: ... radius 0.5", _objects(**plain, cluster_radius=0.5)),
         ("pointed: ... ÷ distance only", _objects(**{**plain, "distance_prior": True})),
         ("pointed: ... × colour contrast only", _objects(**{**plain, "contrast": True})),
