@@ -66,10 +66,18 @@ class SearchRegion:
     persons: tuple[Person, ...] = ()  # masked out: a candidate on one is never chosen
     person_margin: float = 0.0
     frame_size: tuple[int, int] | None = None  # (w, h): a crowd near an edge reaches it
+    on_persons: np.ndarray | None = None  # bool, the crop's pixels on a person (computed once)
 
     def on_person(self, point: tuple[float, float]) -> bool:
-        return bool(self.persons) and on_person(self.persons, point, self.person_margin,
-                                                self.frame_size)
+        """Whether ``point`` (frame pixels) lies on one of ``persons``: read from the crop's
+        person mask, drawn once per frame, where the point is in the crop."""
+        if not self.persons:
+            return False
+        x, y = round(point[0]) - self.x0, round(point[1]) - self.y0
+        h, w = self.shape()
+        if self.on_persons is not None and 0 <= x < w and 0 <= y < h:
+            return bool(self.on_persons[y, x])
+        return on_person(self.persons, point, self.person_margin, self.frame_size)
 
     def allows(self, point: tuple[float, float]) -> bool:
         """Whether ``point`` (frame pixels) lies on the mask: in the triangle, off every body."""
@@ -281,10 +289,11 @@ def exclude_persons(region: SearchRegion, persons: Sequence[Person], margin: flo
     """``region`` without any person (bystanders too; see :mod:`dipd.perception.persons`)."""
     if not persons:
         return region
+    on = persons_mask(persons, region.shape(), region.x0, region.y0, margin, frame_size)
     mask = region.mask.copy()
-    mask[persons_mask(persons, region.shape(), region.x0, region.y0, margin, frame_size)] = 0
+    mask[on] = 0
     return dataclasses.replace(region, mask=mask, persons=tuple(persons), person_margin=margin,
-                               frame_size=frame_size)
+                               frame_size=frame_size, on_persons=on)
 
 
 def local_contrast(image: np.ndarray, centres: np.ndarray, half: float) -> np.ndarray:
