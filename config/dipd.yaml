@@ -65,6 +65,8 @@ objects:                      # the object inside the triangle
   person_min_score: 0.3       # detector score from which a detection is kept out
   contrast: true              # pointed: also weight by colour contrast with the surroundings
   contrast_radius: 0.4        # pointed: that square's half-side, in forearms
+  colour_features: true       # pointed: SIFT on the opponent-colour channels too (an object
+                              # that differs in hue, not brightness, has no grey features)
   haze_normalise: false       # pointed: SIFT on the crop equalised tile by tile (CLAHE)
   nearest_share: 0.75         # pointed: the nearest to the wrist of the candidates scoring at
                               # least this share of the best wins; 1 = the best wins

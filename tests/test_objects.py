@@ -10,7 +10,7 @@ import pytest
 
 from dipd.config import ObjectsConfig
 from dipd.geometry import area_of_interest
-from dipd.perception.objects import ObjectFinder, search_region
+from dipd.perception.objects import ObjectFinder, opponent, search_region
 
 ELBOW, WRIST = (100.0, 240.0), (130.0, 240.0)  # pointing right; ext = (430, 240)
 
@@ -167,3 +167,30 @@ def test_haze_normalised_features_find_a_faint_object_plain_sift_misses() -> Non
         frame, aoi)
     assert found is not None
     assert 300 <= found.point[0] < 340 and 220 <= found.point[1] < 260
+
+
+def test_colour_features_find_an_object_that_differs_only_in_hue() -> None:
+    """A grey disc on noisy grass of the same brightness (the real-scene set's coin on a lawn):
+    the grey crop has no features on it, the opponent-colour channels do
+    (objects.colour_features, the default)."""
+    rng = np.random.default_rng(2)
+    grass = np.array([60.0, 140.0, 80.0])  # BGR; luma 0.114·60 + 0.587·140 + 0.299·80 = 113
+    img = np.tile(grass, (480, 640, 1)) + rng.normal(0.0, 1.5, (480, 640, 1))
+    cv2.circle(img, (320, 240), 18, (113.0, 113.0, 113.0), -1)
+    frame = np.clip(img, 0, 255).astype(np.uint8)
+    aoi = area_of_interest((200.0, 240.0), (230.0, 240.0), frame_size=(640, 480))
+    grey_only = dataclasses.replace(ObjectsConfig(), colour_features=False)
+    assert ObjectFinder(grey_only).find(frame, aoi) is None
+    found = ObjectFinder(ObjectsConfig()).find(frame, aoi)
+    assert found is not None
+    assert np.hypot(found.point[0] - 320, found.point[1] - 240) < 18
+
+
+def test_opponent_channels_are_brightness_free_and_span_the_8_bit_range() -> None:
+    levels = np.array([0, 1, 127, 128, 254, 255], np.uint8)
+    b, g, r = np.meshgrid(levels, levels, levels, indexing="ij")
+    bgr = np.stack([b, g, r], axis=-1)
+    o1, o2 = opponent(bgr)
+    grey = (b == g) & (g == r)
+    assert (o1[grey] == 128).all() and (o2[grey] == 128).all()
+    assert o1.min() == 0 and o1.max() == 255 and o2.min() == 0 and o2.max() == 255

@@ -126,16 +126,20 @@ class IdeaFinder(ob.ObjectFinder):
                                                         c.extent[1] + c.extent[3] / 2]))
                 for c in cands]
 
-    def pointed_keypoints(self, crop: np.ndarray, region: ob.SearchRegion,
-                          aoi: AreaOfInterest) -> ob.Keypoints:
-        region = self._segmentation(region)
+    def pointed_keypoints(self, crop: np.ndarray, colour: np.ndarray,
+                          region: ob.SearchRegion, aoi: AreaOfInterest) -> ob.Keypoints:
+        return super().pointed_keypoints(crop, colour, self._segmentation(region), aoi)
+
+    def grey_keypoints(self, crop: np.ndarray, region: ob.SearchRegion, aoi: AreaOfInterest
+                       ) -> ob.Keypoints:
+        """The feature ideas change the grey crop's keypoints; the colour ones stay dipd's."""
         self._gray = crop
         forearm = aoi.forearm
         if self.idea == "forearm-scale SIFT":
             return self.keypoints(crop, region, factor=forearm / 30.0)
         if self.idea == "distinctive features":
             return self._distinctive(crop, region, forearm)
-        kp = self.keypoints(crop, region)
+        kp = super().grey_keypoints(crop, region, aoi)
         if self.idea.startswith("nothing found:") and not len(kp.response):
             if "haze" in self.idea:
                 return self.keypoints(ob.haze_normalised(crop, forearm), region)
@@ -147,6 +151,16 @@ class IdeaFinder(ob.ObjectFinder):
         if self.idea == "feature size" and len(kp.response):
             kp = ob.Keypoints(kp.xy, kp.response * np.sqrt(kp.size / forearm), kp.size)
         return kp
+
+    def colour_keypoints(self, colour: np.ndarray, crop: np.ndarray, region: ob.SearchRegion
+                         ) -> ob.Keypoints:
+        if self.idea == "colour features at full resolution":
+            return ob.Keypoints.concat([self.keypoints(c, region) for c in ob.opponent(colour)])
+        if self.idea.startswith("colour features: only "):
+            o1, o2 = ob.opponent(colour)
+            chan = o1 if "red-green" in self.idea else o2
+            return self.keypoints(chan, region, factor=2.0 * self.shrink_factor(crop))
+        return super().colour_keypoints(colour, crop, region)
 
     def _segmentation(self, region: ob.SearchRegion) -> ob.SearchRegion:
         """The person-segmentation ideas: the landmark model's mask taken off the region."""
@@ -227,6 +241,9 @@ IDEAS = (
     "weighted centre × its distance to the ray, σ = 0.5 forearm",
     "nothing found: SIFT again haze-normalised",
     "nothing found: SIFT again at half the contrast threshold",
+    "colour features at full resolution",
+    "colour features: only red-green (R - G)",
+    "colour features: only yellow-blue (R + G - 2B)",
 )
 
 

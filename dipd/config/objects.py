@@ -68,6 +68,12 @@ class ObjectsConfig:
         "nearest the wrist wins (the first object along the line); 1 = the best wins",
         gt=0.0, max=1.0,
     )
+    colour_features: bool = setting(
+        True, "pointed: SIFT also on the crop's two opponent-colour channels, (R − G)/2 and "
+        "(R + G − 2B)/4, at half resolution: an object that differs from its surroundings "
+        "in hue and not in brightness (a grey coin on grass) has no grey-level features "
+        "(docs/eval.md, section 7)",
+    )
     haze_normalise: bool = setting(
         False, "pointed: SIFT runs on the crop after contrast-limited adaptive histogram "
         "equalisation (clip limit 2, tiles of 2 forearms): SIFT's contrast threshold is "

@@ -327,10 +327,11 @@ def default_variants() -> list[Variant]:
     """The configured selection first, then the paper's rules and the ideas measured against it
     (each ``pointed`` row names its factors: the configured ones are not inherited)."""
     plain = {"method": "pointed", "distance_prior": False, "contrast": False,
-             "nearest_share": 1.0}
+             "nearest_share": 1.0, "colour_features": False}
     return [
         ("configured", lambda c: c),
         ("configured without the person rule", _objects(exclude_persons=False)),
+        ("configured, grey features only", _objects(colour_features=False)),
         # Without the person rule, which would leave the body out of these too:
         ("pointed: single keypoints × prior", _objects(**plain, candidates="keypoints",
                                                       exclude_body=False, exclude_persons=False)),

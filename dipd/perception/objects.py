@@ -3,13 +3,15 @@
 The paper deliberately uses no object detector, so the AUV can be sent to anything: a rock,
 a marker, a wreck's fitting.  Three methods:
 
-* ``pointed`` (the default): the same SIFT keypoints grouped into clusters (an object is many
-  features close together, a bright corner one), each scored by its summed response × the
-  density of human pointing error at its angle off the forearm ÷ its distance × its colour
-  contrast, the nearest to the wrist of the strong ones winning (the first object along the
-  line), with the diver's own skeleton and what the hand holds left out of the search. On real
-  scenes it picks the pointed-at object in 84 % of the placements, the strongest keypoint in
-  75 % (docs/eval.md, section 7, with the ideas that lost).
+* ``pointed`` (the default): SIFT keypoints of the grey crop and of its two opponent-colour
+  channels (an object may differ from its surroundings in hue only) grouped into clusters (an
+  object is many features close together, a bright corner one), each scored by its summed
+  response × the density of human pointing error at its angle off the forearm ÷ its distance
+  × its colour contrast, the nearest to the wrist of the strong ones winning (the first object
+  along the line), with the diver's own skeleton, what the hand holds and every other person
+  left out of the search. On real scenes it picks the pointed-at object in 88 % of the
+  placements (84 % on grey features alone), the strongest keypoint in 75 % (docs/eval.md,
+  section 7, with the ideas that lost).
 * ``sift``: SIFT keypoints detected only under the triangle's mask; the keypoint with the
   greatest response wins (the paper's rule) and a fixed-size box is centred on it.  A crop
   larger than ``sift_max_pixels`` is shrunk to that size first: SIFT's finest octave is an
@@ -141,6 +143,13 @@ class Keypoints:
     response: np.ndarray
     size: np.ndarray
     descriptors: np.ndarray | None = None  # (N, 128), only when asked for
+
+    @staticmethod
+    def concat(parts: Sequence[Keypoints]) -> Keypoints:
+        """The keypoints of several searches together (without descriptors)."""
+        return Keypoints(np.concatenate([p.xy for p in parts]),
+                         np.concatenate([p.response for p in parts]),
+                         np.concatenate([p.size for p in parts]))
 
 
 @dataclass(frozen=True)
@@ -344,6 +353,17 @@ def haze_normalised(gray: np.ndarray, forearm: float) -> np.ndarray:
     return cv2.createCLAHE(CLAHE_CLIP, grid).apply(gray)
 
 
+def opponent(bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The opponent-colour channels (van de Sande et al., PAMI 2010) of a BGR uint8 image as
+    uint8, each scaled to the 8-bit range so that SIFT's contrast threshold means the same on
+    both: red-green (R − G)/2 + 128 and yellow-blue (R + G − 2B)/4 + 128. Free of brightness
+    (a grey level gives 128 in both), they see an object that differs only in hue."""
+    b, g, r = (bgr[..., k].astype(np.int16) for k in range(3))
+    o1 = ((r - g) >> 1) + 128
+    o2 = ((r + g - 2 * b) >> 2) + 128
+    return o1.astype(np.uint8), o2.astype(np.uint8)
+
+
 def _clip_box(x: float, y: float, bw: float, bh: float, width: int, height: int
               ) -> tuple[int, int, int, int]:
     x0, y0 = max(round(x), 0), max(round(y), 0)
@@ -398,6 +418,11 @@ class ObjectFinder:
             return self._canny_target(crop, region, aoi)
         raise ValueError(f"unknown object method {method!r} (pointed, sift or canny)")
 
+    def shrink_factor(self, crop: np.ndarray) -> float:
+        """How much ``keypoints`` shrinks ``crop`` by default: to ``sift_max_pixels``."""
+        limit = self.cfg.sift_max_pixels
+        return max(math.sqrt(crop.shape[0] * crop.shape[1] / limit), 1.0) if limit > 0 else 1.0
+
     def keypoints(self, crop: np.ndarray, region: SearchRegion, factor: float | None = None,
                   describe: bool = False) -> Keypoints:
         """SIFT keypoints under the region's mask, in frame pixels.
@@ -407,8 +432,7 @@ class ObjectFinder:
         """
         mask = region.mask
         if factor is None:
-            limit = self.cfg.sift_max_pixels
-            factor = max(math.sqrt(crop.size / limit), 1.0) if limit > 0 else 1.0
+            factor = self.shrink_factor(crop)
         if factor != 1.0:
             size = (max(1, round(crop.shape[1] / factor)), max(1, round(crop.shape[0] / factor)))
             crop = cv2.resize(crop, size, interpolation=cv2.INTER_AREA if factor > 1.0 else
@@ -446,7 +470,7 @@ class ObjectFinder:
         self, crop: np.ndarray, colour: np.ndarray, region: SearchRegion, aoi: AreaOfInterest,
         w: int, h: int,
     ) -> Target | None:
-        kp = self.pointed_keypoints(crop, region, aoi)
+        kp = self.pointed_keypoints(crop, colour, region, aoi)
         if not len(kp.response):
             return None
         cands = self.pointed_candidates(kp, aoi)
@@ -470,13 +494,31 @@ class ObjectFinder:
 
     # The three steps of ``pointed``, each a method so that tools/selection_ideas.py can measure
     # an alternative to one of them against the rest unchanged.
-    def pointed_keypoints(self, crop: np.ndarray, region: SearchRegion, aoi: AreaOfInterest
-                          ) -> Keypoints:
-        """The features candidates are built from: SIFT as ``sift`` finds them, on the crop
-        haze-normalised first with ``haze_normalise``."""
+    def pointed_keypoints(self, crop: np.ndarray, colour: np.ndarray, region: SearchRegion,
+                          aoi: AreaOfInterest) -> Keypoints:
+        """The features candidates are built from: the grey crop's, and with
+        ``colour_features`` those of the BGR ``colour`` crop's opponent-colour channels."""
+        grey = self.grey_keypoints(crop, region, aoi)
+        if not self.cfg.colour_features or colour.ndim != 3:
+            return grey
+        return Keypoints.concat([grey, self.colour_keypoints(colour, crop, region)])
+
+    def grey_keypoints(self, crop: np.ndarray, region: SearchRegion, aoi: AreaOfInterest
+                       ) -> Keypoints:
+        """SIFT as ``sift`` finds it, on the crop haze-normalised first with
+        ``haze_normalise``."""
         if self.cfg.haze_normalise:
             crop = haze_normalised(crop, aoi.forearm)
         return self.keypoints(crop, region)
+
+    def colour_keypoints(self, colour: np.ndarray, crop: np.ndarray, region: SearchRegion
+                         ) -> Keypoints:
+        """SIFT on the opponent-colour channels, at half the grey crop's resolution: chroma
+        carries less detail than brightness (JPEG's 4:2:0, the eye's), and half finds what
+        the whole does here at a quarter of the cost (docs/eval.md, section 7)."""
+        factor = 2.0 * self.shrink_factor(crop)
+        return Keypoints.concat([self.keypoints(c, region, factor=factor)
+                                 for c in opponent(colour)])
 
     def pointed_candidates(self, kp: Keypoints, aoi: AreaOfInterest) -> list[Candidate]:
         """Clusters of keypoints (objects), or each keypoint alone."""
