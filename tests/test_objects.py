@@ -175,15 +175,17 @@ def test_colour_features_find_an_object_that_differs_only_in_hue() -> None:
     (objects.colour_features, the default)."""
     rng = np.random.default_rng(2)
     grass = np.array([60.0, 140.0, 80.0])  # BGR; luma 0.114·60 + 0.587·140 + 0.299·80 = 113
-    img = np.tile(grass, (480, 640, 1)) + rng.normal(0.0, 1.5, (480, 640, 1))
-    cv2.circle(img, (320, 240), 18, (113.0, 113.0, 113.0), -1)
+    disc = np.zeros((480, 640), np.float32)
+    cv2.circle(disc, (320, 240), 16, 1.0, -1)
+    disc = cv2.GaussianBlur(disc, (0, 0), 2.0)[..., None]  # a lens's soft edge
+    img = grass * (1.0 - disc) + 113.0 * disc + rng.normal(0.0, 1.5, (480, 640, 1))
     frame = np.clip(img, 0, 255).astype(np.uint8)
     aoi = area_of_interest((200.0, 240.0), (230.0, 240.0), frame_size=(640, 480))
     grey_only = dataclasses.replace(ObjectsConfig(), colour_features=False)
     assert ObjectFinder(grey_only).find(frame, aoi) is None
     found = ObjectFinder(ObjectsConfig()).find(frame, aoi)
     assert found is not None
-    assert np.hypot(found.point[0] - 320, found.point[1] - 240) < 18
+    assert np.hypot(found.point[0] - 320, found.point[1] - 240) < 16
 
 
 def test_opponent_channels_are_brightness_free_and_span_the_8_bit_range() -> None:

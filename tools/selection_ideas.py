@@ -159,7 +159,8 @@ class IdeaFinder(ob.ObjectFinder):
         if self.idea.startswith("colour features: only "):
             o1, o2 = ob.opponent(colour)
             chan = o1 if "red-green" in self.idea else o2
-            return self.keypoints(chan, region, factor=2.0 * self.shrink_factor(crop))
+            return self.keypoints(chan, region,
+                                  factor=ob.COLOUR_SHRINK * self.shrink_factor(crop))
         return super().colour_keypoints(colour, crop, region)
 
     def _segmentation(self, region: ob.SearchRegion) -> ob.SearchRegion:

@@ -70,9 +70,9 @@ class ObjectsConfig:
     )
     colour_features: bool = setting(
         True, "pointed: SIFT also on the crop's two opponent-colour channels, (R − G)/2 and "
-        "(R + G − 2B)/4, at half resolution: an object that differs from its surroundings "
-        "in hue and not in brightness (a grey coin on grass) has no grey-level features "
-        "(docs/eval.md, section 7)",
+        "(R + G − 2B)/4, at half the resolution: an object that differs from its "
+        "surroundings in hue and not in brightness (a grey coin on grass) has no grey-level "
+        "features (docs/eval.md, section 7)",
     )
     haze_normalise: bool = setting(
         False, "pointed: SIFT runs on the crop after contrast-limited adaptive histogram "

@@ -41,6 +41,10 @@ from dipd.config import ObjectsConfig
 from dipd.geometry import AreaOfInterest
 from dipd.perception.persons import Person, on_person, others, persons_mask
 
+# The opponent-colour channels' resolution against the grey crop's, per axis. The real-scene
+# set cannot choose (1/2, 1/3 and 1/4 hit 288, 287 and 289 of 326 placements), but at 1/4 SIFT
+# misses smooth discs 14-20 px in radius that 1/2 finds (tests/test_objects.py).
+COLOUR_SHRINK = 2.0
 # SIFT drops keypoints within 5 px of the image edge and blurs across it; a margin around the
 # triangle's bounding box keeps results equal to a whole-frame search.
 CROP_MARGIN = 16
@@ -515,8 +519,8 @@ class ObjectFinder:
                          ) -> Keypoints:
         """SIFT on the opponent-colour channels, at half the grey crop's resolution: chroma
         carries less detail than brightness (JPEG's 4:2:0, the eye's), and half finds what
-        the whole does here at a quarter of the cost (docs/eval.md, section 7)."""
-        factor = 2.0 * self.shrink_factor(crop)
+        the whole does at a quarter of the cost (docs/eval.md, section 7)."""
+        factor = COLOUR_SHRINK * self.shrink_factor(crop)
         return Keypoints.concat([self.keypoints(c, region, factor=factor)
                                  for c in opponent(colour)])
 
