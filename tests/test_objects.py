@@ -196,3 +196,16 @@ def test_opponent_channels_are_brightness_free_and_span_the_8_bit_range() -> Non
     grey = (b == g) & (g == r)
     assert (o1[grey] == 128).all() and (o2[grey] == 128).all()
     assert o1.min() == 0 and o1.max() == 255 and o2.min() == 0 and o2.max() == 255
+
+
+def test_a_failing_colour_search_is_raised_not_lost(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The colour channels are searched on a second thread: its error reaches the caller (the
+    perception worker, which faults), and the grey result is not returned without it."""
+    def broken(self, colour, crop, region):
+        raise RuntimeError("colour search failed")
+
+    monkeypatch.setattr(ObjectFinder, "colour_keypoints", broken)
+    img = scene()
+    cv2.circle(img, (301, 233), 12, (255, 255, 255), -1)
+    with pytest.raises(RuntimeError, match="colour search failed"):
+        ObjectFinder(ObjectsConfig()).find(img, aoi("perpendicular"))

@@ -31,7 +31,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -357,6 +359,20 @@ def haze_normalised(gray: np.ndarray, forearm: float) -> np.ndarray:
     return cv2.createCLAHE(CLAHE_CLIP, grid).apply(gray)
 
 
+_COLOUR_POOL: ThreadPoolExecutor | None = None
+_COLOUR_POOL_LOCK = threading.Lock()
+
+
+def _colour_pool() -> ThreadPoolExecutor:
+    """The one thread that searches the colour channels (every finder's: jobs queue there,
+    each finder with its own SIFT detector)."""
+    global _COLOUR_POOL
+    with _COLOUR_POOL_LOCK:
+        if _COLOUR_POOL is None:
+            _COLOUR_POOL = ThreadPoolExecutor(1, thread_name_prefix="dipd-colour-sift")
+        return _COLOUR_POOL
+
+
 def opponent(bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The opponent-colour channels (van de Sande et al., PAMI 2010) of a BGR uint8 image as
     uint8, each scaled to the 8-bit range so that SIFT's contrast threshold means the same on
@@ -380,9 +396,12 @@ class ObjectFinder:
 
     def __init__(self, cfg: ObjectsConfig) -> None:
         self.cfg = cfg
-        self._sift = cv2.SIFT_create(
-            nfeatures=cfg.sift_max_features, contrastThreshold=cfg.sift_contrast_threshold
-        )
+        self._sift = self._new_sift()
+        self._colour_sift = self._new_sift()  # its own: it runs beside ``_sift``
+
+    def _new_sift(self) -> cv2.SIFT:
+        return cv2.SIFT_create(nfeatures=self.cfg.sift_max_features,
+                               contrastThreshold=self.cfg.sift_contrast_threshold)
 
     def find(
         self, frame: np.ndarray, aoi: AreaOfInterest, method: str | None = None,
@@ -428,12 +447,14 @@ class ObjectFinder:
         return max(math.sqrt(crop.shape[0] * crop.shape[1] / limit), 1.0) if limit > 0 else 1.0
 
     def keypoints(self, crop: np.ndarray, region: SearchRegion, factor: float | None = None,
-                  describe: bool = False) -> Keypoints:
+                  describe: bool = False, sift: cv2.SIFT | None = None) -> Keypoints:
         """SIFT keypoints under the region's mask, in frame pixels.
 
         The crop is resized by 1/``factor`` first; by default it is only shrunk, to
-        ``sift_max_pixels``. ``describe``: with the SIFT descriptors too.
+        ``sift_max_pixels``. ``describe``: with the SIFT descriptors too. ``sift``: the
+        detector to use (default the finder's own).
         """
+        sift = sift or self._sift
         mask = region.mask
         if factor is None:
             factor = self.shrink_factor(crop)
@@ -442,7 +463,7 @@ class ObjectFinder:
             crop = cv2.resize(crop, size, interpolation=cv2.INTER_AREA if factor > 1.0 else
                               cv2.INTER_LINEAR)
             mask = cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST)
-        kps = self._sift.detect(crop, mask)
+        kps = sift.detect(crop, mask)
         fx = region.shape()[1] / crop.shape[1]
         fy = region.shape()[0] / crop.shape[0]
         if not kps:
@@ -450,7 +471,7 @@ class ObjectFinder:
                              np.zeros((0, 128), np.float32) if describe else None)
         desc = None
         if describe:
-            kps, desc = self._sift.compute(crop, kps)
+            kps, desc = sift.compute(crop, kps)
         pt = np.array([k.pt for k in kps], dtype=np.float64)
         # Pixel centres: x_full = (x_small + 0.5)·f − 0.5.
         xy = np.stack([(pt[:, 0] + 0.5) * fx - 0.5 + region.x0,
@@ -502,10 +523,17 @@ class ObjectFinder:
                           aoi: AreaOfInterest) -> Keypoints:
         """The features candidates are built from: the grey crop's, and with
         ``colour_features`` those of the BGR ``colour`` crop's opponent-colour channels."""
-        grey = self.grey_keypoints(crop, region, aoi)
         if not self.cfg.colour_features or colour.ndim != 3:
-            return grey
-        return Keypoints.concat([grey, self.colour_keypoints(colour, crop, region)])
+            return self.grey_keypoints(crop, region, aoi)
+        # The colour channels on a second thread, beside the grey search: OpenCV's SIFT keeps
+        # two cores busy on a crop this small for only part of its time, so this costs the
+        # object stage about nothing instead of three quarters more (docs/eval.md, section 7).
+        colour_kp = _colour_pool().submit(self.colour_keypoints, colour, crop, region)
+        try:
+            grey = self.grey_keypoints(crop, region, aoi)
+        finally:
+            hue = colour_kp.result()  # waited for even when the grey search raises
+        return Keypoints.concat([grey, hue])
 
     def grey_keypoints(self, crop: np.ndarray, region: SearchRegion, aoi: AreaOfInterest
                        ) -> Keypoints:
@@ -521,7 +549,7 @@ class ObjectFinder:
         carries less detail than brightness (JPEG's 4:2:0, the eye's), and half finds what
         the whole does at a quarter of the cost (docs/eval.md, section 7)."""
         factor = COLOUR_SHRINK * self.shrink_factor(crop)
-        return Keypoints.concat([self.keypoints(c, region, factor=factor)
+        return Keypoints.concat([self.keypoints(c, region, factor=factor, sift=self._colour_sift)
                                  for c in opponent(colour)])
 
     def pointed_candidates(self, kp: Keypoints, aoi: AreaOfInterest) -> list[Candidate]:
