@@ -215,7 +215,7 @@ def test_telemetry_class_output_and_a_truncated_last_line(tmp_path: Path) -> Non
     assert plot_main(path, tmp_path / "p", out=out) == 0
     text = out.getvalue()
     assert "state_timeline.png" in text and "skipped pid.png" in text
-    assert "1 unreadable line(s) ignored" in text
+    assert "line 5 of" in text and "the last, cut short" in text
     _check_png(tmp_path / "p" / "loop_timing.png")
 
 

@@ -8,7 +8,7 @@ stage.  matplotlib draws them (the ``dipd[tools]`` extra, through :mod:`dipd.eva
 by default, SVG or PDF on request; the vehicle's install needs none of it.
 
 Recordings are read by :func:`read_recording`, which picks a reader by the file's first bytes:
-JSONL telemetry or an MCAP recording (``dipd run --record``); each reader is a small generator of
+JSONL telemetry or an MCAP recording (``dipd run --record``); each reader returns the same
 telemetry-shaped records (``{"t", "kind", …}``), so the plots do not know the format.
 """
 
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
@@ -60,30 +60,33 @@ _WHAT = "dipd plot"
 
 # ---------------------------------------------------------------------------- reading
 
-def _jsonl_records(path: Path, skipped: list[int]) -> Iterator[dict[str, Any]]:
-    """Records of a dipd JSONL telemetry file, by :mod:`dipd.recording.jsonl`'s policy: a last
-    line cut short (a daemon killed mid-write) is ignored and its number kept in ``skipped``."""
+@dataclass
+class Recording:
+    """A recording's telemetry-shaped records (``{"t", "kind", …}``), whatever its format, and
+    the number of a last JSONL line cut short (a daemon killed mid-write: ignored), or None."""
+
+    records: list[dict[str, Any]]
+    cut_line: int | None = None
+
+
+def _jsonl_records(path: Path) -> Recording:
+    """A dipd JSONL telemetry file, by :mod:`dipd.recording.jsonl`'s policy."""
     reader = TelemetryLines(path)
-    for _, rec in reader:
-        yield rec
-    if reader.cut_line is not None:
-        skipped.append(reader.cut_line)
-    if reader.records == 0:
+    records = [rec for _, rec in reader]
+    if not records:
         cut = f"line {reader.cut_line} is cut short" if reader.cut_line else "empty file"
         raise InputError(f"{path}: no telemetry records ({cut})")
+    return Recording(records, reader.cut_line)
 
 
-def _mcap_records(path: Path, skipped: list[int]) -> Iterator[dict[str, Any]]:
-    """Records of a dipd recording (``dipd run --record``)."""
+def _mcap_records(path: Path) -> Recording:
+    """A dipd recording (``dipd run --record``)."""
     from dipd.recording.mcap_file import read_recording_records
 
-    yield from read_recording_records(path)
+    return Recording(list(read_recording_records(path)))
 
 
-Reader = Callable[[Path, list[int]], Iterator[dict[str, Any]]]
-
-
-def _pick_reader(path: Path) -> Reader:
+def _pick_reader(path: Path) -> Callable[[Path], Recording]:
     """The reader for this file, by content rather than name (telemetry has no fixed suffix)."""
     with path.open("rb") as f:
         head = f.read(64)
@@ -94,11 +97,10 @@ def _pick_reader(path: Path) -> Reader:
     return _jsonl_records
 
 
-def read_recording(path: Path, skipped: list[int] | None = None) -> Iterator[dict[str, Any]]:
-    """Telemetry records of a recording, whatever its format; errors name the file."""
+def read_recording(path: Path) -> Recording:
+    """The telemetry of a recording, whatever its format; errors name the file."""
     with read_errors(path):
-        reader = _pick_reader(path)
-        yield from reader(path, [] if skipped is None else skipped)
+        return _pick_reader(path)(path)
 
 
 def _num(v: Any) -> float | None:
@@ -121,7 +123,7 @@ class Mission:
     watchdogs: list[dict[str, Any]] = field(default_factory=list)
     start: dict[str, Any] | None = None  # the first start record: link, camera, control gains
     stop: dict[str, Any] | None = None
-    skipped_lines: list[int] = field(default_factory=list)
+    cut_line: int | None = None  # a last JSONL line cut short, ignored
 
     @property
     def duration(self) -> float:
@@ -131,7 +133,8 @@ class Mission:
 def load_mission(path: Path) -> Mission:
     """Read and sort a recording; ``rec["t"]`` becomes seconds since its first record."""
     m = Mission(path.name)
-    recs = list(read_recording(path, m.skipped_lines))
+    rec = read_recording(path)
+    recs, m.cut_line = rec.records, rec.cut_line
     if not any(r["kind"] in _KINDS for r in recs):
         raise InputError(f"{path}: not dipd telemetry (no start, observation, control, "
                          "setpoint, transition, watchdog or link records)")
@@ -590,10 +593,9 @@ def write_plots(recording: Path, out_dir: Path,
             skipped.append(f"{name}.{fmt}: {why}")
             continue
         written.append(save(fig, out_dir / name, fmt))
-    if m.skipped_lines:
-        n = m.skipped_lines
-        skipped.append(f"{len(n)} unreadable line(s) ignored in {recording} (line {n[0]}, "
-                       "the last, cut short: the daemon stopped mid-write)")
+    if m.cut_line is not None:
+        skipped.append(f"line {m.cut_line} of {recording}, the last, cut short: the daemon "
+                       "stopped mid-write (ignored)")
     return written, skipped
 
 
