@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dipd.errors import OutputError
-from dipd.recording.jsonl import TelemetryLines
+from dipd.recording.jsonl import TelemetryLines, problem
 
 
 @dataclass
@@ -52,15 +52,16 @@ class TelemetrySummary:
 
 
 def is_telemetry(path: Path) -> bool:
-    """A JSONL file whose first record looks like dipd telemetry (has ``kind`` and ``t``)."""
+    """A JSONL file whose first record is dipd telemetry, by the test its reader applies to
+    every record (:func:`dipd.recording.jsonl.problem`; blank lines skipped as it skips them)."""
     if path.suffix.lower() != ".jsonl" or not path.is_file():
         return False
     try:
         with path.open(encoding="utf-8") as f:
-            first = json.loads(f.readline() or "null")
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            first = next((line for line in f if line.strip()), "null")
+        return problem(json.loads(first)) is None
+    except (OSError, UnicodeDecodeError, ValueError):
         return False
-    return isinstance(first, dict) and "kind" in first and "t" in first
 
 
 def summarise(path: Path, out_dir: Path) -> TelemetrySummary:
@@ -70,7 +71,6 @@ def summarise(path: Path, out_dir: Path) -> TelemetrySummary:
     reader = TelemetryLines(path)
     for n, rec in reader:
         t = float(rec["t"])
-        s.records += 1
         kind = rec.get("kind")
         if kind == "start":
             s.runs += 1
@@ -101,7 +101,7 @@ def summarise(path: Path, out_dir: Path) -> TelemetrySummary:
             s.timeline.append(f"{t - t0:8.3f} s  stop: {rec.get('reason')} "
                               f"(exit {rec.get('exit_code')})")
     s.duration_s += t_last - (t0 or 0.0)
-    s.cut_line = reader.cut_line
+    s.records, s.cut_line = reader.records, reader.cut_line
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "timeline.txt").write_text("\n".join(s.lines()) + "\n", encoding="utf-8")
