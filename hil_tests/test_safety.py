@@ -24,6 +24,7 @@ from hil_tests.rig import (
     dipd_command,
     is_neutral,
     is_release,
+    kill_when_drained,
     mission_script,
     needs_emulator,
     pointing_pose,
@@ -166,7 +167,9 @@ def test_a_killed_daemon_is_made_safe_by_safe_stop_as_the_unit_runs_it(rig: Rig,
                      "thrust", after=t_approach)
     if link == "mavlink":
         wait_until(lambda: (runtime / "link-state.json").exists(), 5.0, "the state file")
-    t_kill = dipd.proc.signal(signal.SIGKILL)
+        t_kill = dipd.proc.signal(signal.SIGKILL)
+    else:  # nothing of it left in flight: all the board takes after the kill is safe-stop's
+        t_kill = kill_when_drained(dipd, board)
     assert dipd.proc.wait(5.0) == -signal.SIGKILL
     # What systemd does next: ExecStopPost= with the unit's environment.
     r = subprocess.run([*dipd_command(), "safe-stop", "--config", str(cfg)], cwd=rig.tmp,

@@ -19,6 +19,7 @@ from hil_tests.rig import (
     approach_script,
     dipd_command,
     is_neutral,
+    kill_when_drained,
     needs_emulator,
     needs_link,
 )
@@ -148,7 +149,7 @@ def test_sigkill_on_the_serial_board_then_safe_stop_takes_the_session_over(
     t_approach = dipd.wait_state("APPROACH", 20.0)["t"]
     board.wait_event(lambda e: board.is_command(e) and not is_neutral(e, "serial"), 10.0,
                      "thrust at the board", after=t_approach)
-    t_kill = dipd.proc.signal(signal.SIGKILL)
+    t_kill = kill_when_drained(dipd, board, quiet_s=0.5)  # the board's timeout is 3 s
     assert dipd.proc.wait(5.0) == -signal.SIGKILL
     if config_after == "invalid":  # an edit mid-run: it no longer even parses as a dipd config
         cfg.write_text("link:\n  type: serial\n  serial: {port: 42, board_timeout_ms: -1}\n")
