@@ -597,20 +597,20 @@ def is_neutral(cmd: dict[str, Any], link_type: str) -> bool:
 
 def kill_when_drained(dipd: Dipd, board: Board, quiet_s: float = 0.3,
                       timeout: float = 5.0) -> float:
-    """SIGKILL ``dipd`` with none of its frames left in flight: frozen first (SIGSTOP), killed
-    once the serial board has logged nothing for ``quiet_s``. A frame written just before a
+    """SIGKILL ``dipd`` with none of its commands left in flight: frozen first (SIGSTOP), killed
+    once the emulator has logged no command for ``quiet_s``. A command written just before a
     plain SIGKILL can reach a loaded machine's emulator after it (seen 0.3 s after, with three
     xdist workers on two cores), and a check that everything the board took after the kill is
     neutral must not count it. The kill is still mid-approach, with no neutral sent. Returns
     when the SIGKILL was sent."""
     dipd.proc.signal(signal.SIGSTOP)
-    count, since = len(board.events()), time.monotonic()
+    count, since = len(board.commands()), time.monotonic()
     deadline = since + timeout
     while time.monotonic() - since < quiet_s:
         if time.monotonic() > deadline:
-            raise AssertionError(f"the board kept logging for {timeout} s after SIGSTOP")
+            raise AssertionError(f"the board kept taking commands for {timeout} s after SIGSTOP")
         time.sleep(0.05)
-        now = len(board.events())
+        now = len(board.commands())
         if now != count:
             count, since = now, time.monotonic()
     return dipd.proc.signal(signal.SIGKILL)

@@ -167,9 +167,7 @@ def test_a_killed_daemon_is_made_safe_by_safe_stop_as_the_unit_runs_it(rig: Rig,
                      "thrust", after=t_approach)
     if link == "mavlink":
         wait_until(lambda: (runtime / "link-state.json").exists(), 5.0, "the state file")
-        t_kill = dipd.proc.signal(signal.SIGKILL)
-    else:  # nothing of it left in flight: all the board takes after the kill is safe-stop's
-        t_kill = kill_when_drained(dipd, board)
+    t_kill = kill_when_drained(dipd, board)  # all the board takes after it is safe-stop's
     assert dipd.proc.wait(5.0) == -signal.SIGKILL
     # What systemd does next: ExecStopPost= with the unit's environment.
     r = subprocess.run([*dipd_command(), "safe-stop", "--config", str(cfg)], cwd=rig.tmp,
