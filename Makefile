@@ -36,14 +36,15 @@ run: $(STAMP)
 replay: $(STAMP)
 	$(DIPD) replay tests/data/astronaut.png --out out/replay/astronaut
 
-## test: lint, then every test (tests/ and hil_tests/: pyproject's testpaths) on 3 workers
+## test: lint, then every test (tests/ and hil_tests/: pyproject's testpaths) on 2 workers
 ## (pytest-xdist), then those marked timing alone, so that no other test shares the cores with
 ## a verdict on a duration. Both stages run; either failing fails it. What CI runs (.ci/run).
-# Three workers on two cores: the first stage waits on real time (missions, SITL, timeouts) for
-# about a third of its wall time, which a third worker fills (2026-12-24, one host, one hour:
-# 292 s on 2 workers, 247 s on 3; 275 s on 3 beside a busy loop, all passed). The tests in it
-# hold under that load: none is marked timing.
-TEST_WORKERS ?= 3
+# Three workers would fill the third of the first stage's wall time it spends waiting on real
+# time (2026-12-24, one host, one hour: 292 s on two, 247 s on three), but on three the SITL
+# failsafe test once saw ArduSub's "Lost manual control" while dipd streamed its overrides
+# (a stream or firmware starved past FS_PILOT_TIMEOUT), so two until the real-time tests hold
+# at that load (`make test TEST_WORKERS=3` to measure).
+TEST_WORKERS ?= 2
 test: $(STAMP)
 	$(PY) -m ruff check dipd tests tools hil_tests
 	$(call two_stages,$(TEST_WORKERS),)
