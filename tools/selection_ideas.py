@@ -143,11 +143,7 @@ class IdeaFinder(ob.ObjectFinder):
         if self.idea.startswith("nothing found:") and not len(kp.response):
             if "haze" in self.idea:
                 return self.keypoints(ob.haze_normalised(crop, forearm), region)
-            plain, self._sift = self._sift, self._half
-            try:
-                return self.keypoints(crop, region)
-            finally:
-                self._sift = plain
+            return self.keypoints(crop, region, sift=self._half)
         if self.idea == "feature size" and len(kp.response):
             kp = ob.Keypoints(kp.xy, kp.response * np.sqrt(kp.size / forearm), kp.size)
         return kp
