@@ -36,20 +36,14 @@ run: $(STAMP)
 replay: $(STAMP)
 	$(DIPD) replay tests/data/astronaut.png --out out/replay/astronaut
 
-## test: lint, then every test (tests/ and hil_tests/: pyproject's testpaths) on 2 workers
-## (pytest-xdist), then those marked timing alone, so that no other test shares the cores with
-## a verdict on a duration. Both stages run; either failing fails it. What CI runs (.ci/run).
-# Three workers would fill the third of the first stage's wall time it spends waiting on real
-# time (2026-12-24, one host, one hour: 292 s on two, 247 s on three), but on three the SITL
-# failsafe test once saw ArduSub's "Lost manual control" while dipd streamed its overrides
-# (a stream or firmware starved past FS_PILOT_TIMEOUT), so two until the real-time tests hold
-# at that load (`make test TEST_WORKERS=3` to measure).
-TEST_WORKERS ?= 2
+## test: lint, then every test (tests/ and hil_tests/: pyproject's testpaths) in three pytest
+## runs (see two_stages below); any failing fails it. What CI runs (.ci/run).
+TEST_WORKERS ?= 3
 test: $(STAMP)
 	$(PY) -m ruff check dipd tests tools hil_tests
 	$(call two_stages,$(TEST_WORKERS),)
 
-## check: the edit loop: lint, then the tests not marked slow or sitl, the same two stages.
+## check: the edit loop: lint, then the tests not marked slow or sitl, the same stages.
 ## `make test` runs every test.
 CHECK_WORKERS ?= 2
 CHECK_TESTS   := not slow and not sitl
@@ -57,15 +51,28 @@ check: $(STAMP)
 	$(PY) -m ruff check dipd tests tools hil_tests
 	$(call two_stages,$(CHECK_WORKERS),$(CHECK_TESTS) and )
 
-# PYTEST_ARGS: more options for both stages (`make test PYTEST_ARGS=--durations=25`).
+# PYTEST_ARGS: more options for every run (`make test PYTEST_ARGS=--durations=25`).
 PYTEST_ARGS ?=
-# $(call two_stages,WORKERS,SELECTION and ): the tests not marked timing on WORKERS xdist
-# workers (a test's xdist_group keeps a shared run or SITL on one worker), then the timing
-# ones alone. An empty stage is exit 5, a failure: tests/conftest.py refuses a marker list
-# naming no test, so that a rename cannot empty one.
+# $(call two_stages,WORKERS,SELECTION and ): two stages.
+# 1. Two pytest runs at once: the tests not marked cpu_bound or timing on WORKERS xdist workers
+#    (a test's xdist_group keeps a shared run or a SITL on one worker), and beside them the
+#    cpu_bound ones on 2 workers at the lowest CPU priority (nice 19). The first run is mostly
+#    real time waited out (HIL, SITL, whole missions), a core often idle, so it takes three
+#    workers; the cpu_bound tests read no clock, so they take the cycles left without delaying
+#    a real-time test. (Three equal workers over every test did: ArduSub SITL's failsafe test
+#    once saw "Lost manual control" beside the CPU-bound tests.) Their report follows.
+# 2. The timing tests alone, so that no other test shares the cores with a verdict on a duration.
+# An empty run is exit 5, a failure: tests/conftest.py refuses a marker list naming no test, so
+# that a rename cannot empty one.
 define two_stages
-	rc=0; \
-	$(PYTEST) -q -n $(1) --dist loadgroup -m "$(2)not timing" $(PYTEST_ARGS) || rc=$$?; \
+	rc=0; bg=0; log=$$(mktemp); \
+	nice -n 19 $(PYTEST) -q -n 2 -p no:cacheprovider -m "$(2)cpu_bound and not timing" \
+	  $(PYTEST_ARGS) >$$log 2>&1 & pid=$$!; \
+	$(PYTEST) -q -n $(1) --dist loadgroup -m "$(2)not cpu_bound and not timing" $(PYTEST_ARGS) \
+	  || rc=$$?; \
+	wait $$pid || bg=$$?; \
+	echo "--- the cpu_bound tests, run beside the above at nice 19:"; cat $$log; rm -f $$log; \
+	[ $$bg -eq 0 ] || rc=$$bg; \
 	$(PYTEST) -q -m "$(2)timing" $(PYTEST_ARGS) || rc=$$?; \
 	exit $$rc
 endef

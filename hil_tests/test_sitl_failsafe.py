@@ -12,11 +12,12 @@ streams); dipd's own heartbeat (system 1, component 191) does not.
 
 from __future__ import annotations
 
+import itertools
 import signal
 import time
 from typing import Any
 
-from hil_tests.rig import MARGIN_S, Rig, wait_until
+from hil_tests.rig import MARGIN_S, Dipd, Rig, wait_until
 from hil_tests.sitl import NEUTRAL, SITL_LAG_S, Gcs, Sitl, dipd_config, thrusting
 from hil_tests.test_sitl_approach import endless
 
@@ -39,6 +40,16 @@ def lost_after(gcs: Gcs, t0: float, timeout: float) -> float:
                                    None), timeout, f"STATUSTEXT {LOST!r}")
 
 
+def what_dipd_did(dipd: Dipd, since: float) -> str:
+    """For a failure message: dipd's transitions (with their outcome), link and waiting records
+    after ``since`` and the longest gap between its setpoints, so that a lapse says whether
+    dipd stopped streaming (and why) or the firmware missed a stream that went on."""
+    events = [r for r in dipd.records("transition", "link", "waiting") if r.get("t", 0.0) >= since]
+    ts = [r["t"] for r in dipd.records("setpoint") if r.get("t", 0.0) >= since]
+    gap = max((b - a for a, b in itertools.pairwise(ts)), default=None)
+    return f"dipd after t={since:.2f}: {events}; {len(ts)} setpoints, longest gap {gap}"
+
+
 def no_diver() -> list[dict[str, Any]]:
     return [{"t": 0.0, "object": None}, {"t": 60.0, "object": None}]
 
@@ -59,8 +70,9 @@ def test_dipd_overrides_hold_the_failsafe_off_and_sigkill_trips_it(
     # For longer than FS_PILOT_TIMEOUT, dipd's overrides are the pilot input: no failsafe.
     time.sleep(FS_PILOT_TIMEOUT_S + 1.0)
     dipd.assert_alive()
-    assert not [x for x in gcs.texts_after(t_thrust) if LOST in x]
-    assert all(b.armed for b in gcs.beats_between(t_thrust))
+    lost = [(t, x) for t, x in list(gcs.texts) if t >= t_thrust and LOST in x]
+    assert not lost, f"{lost}; {what_dipd_did(dipd, t_thrust)}"
+    assert all(b.armed for b in gcs.beats_between(t_thrust)), what_dipd_did(dipd, t_thrust)
 
     t_kill = dipd.proc.signal(signal.SIGKILL)
     assert dipd.proc.wait(5.0) == -signal.SIGKILL

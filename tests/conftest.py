@@ -4,10 +4,11 @@ for every test that reads a whole run, and each test session's own lock folder.
 Also the suite's markers (pyproject's ``[tool.pytest.ini_options]``): ``slow`` for tests that
 cost seconds each (left out of ``make check``, kept in ``make test``), ``timing`` for tests
 whose verdict is a duration or a rate (``make check`` and ``make test`` run them alone, after
-the rest), and an ``xdist_group`` for the tests that share one expensive run, so that ``pytest
--n 2 --dist loadgroup`` gives them one worker.  The lists are here, not in the files, because
-the files belong to other work in flight; each entry says why, and an entry that names no test
-stops the run (a rename must not quietly empty a stage).
+the rest), ``cpu_bound`` for modules of CPU work that read no clock (run at the lowest CPU
+priority beside the real-time tests), and an ``xdist_group`` for the tests that share one
+expensive run, so that ``pytest -n 3 --dist loadgroup`` gives them one worker.  The lists
+are here, not in the files, because the files belong to other work in flight; each entry says
+why, and an entry that names no test stops the run (a rename must not quietly empty a stage).
 """
 
 from __future__ import annotations
@@ -85,6 +86,28 @@ SLOW_TESTS = {
     "test_tracker.py::test_follows_a_moving_disc": "tracks a long rendered clip (6 s)",
 }
 
+# Modules whose tests are CPU-bound and read no clock (no deadline, no rate, no real-time
+# process in their verdict), marked ``cpu_bound``: `make check` and `make test` run them at the
+# lowest CPU priority beside the rest, where they take the cycles the real-time tests (HIL,
+# SITL, whole missions) leave idle without delaying them.  Measured with --durations on 2 cores.
+CPU_BOUND_MODULES = {
+    "test_install.py": "pip builds and installs dipd into a fresh venv (26-36 s)",
+    "test_pose.py": "the pose model on every frame of the real video and its five clips (18 s)",
+    "test_plot.py": "matplotlib draws the charts (15 s)",
+    "test_box_trackers.py": "each tracker on rendered clips (13 s)",
+    "test_tracking_truth.py": "renders and tracks a clip per scene (9 s)",
+    "test_bench.py": "every pipeline stage, timed, its figures checked for presence only (6 s)",
+    "test_eval.py": "Monte Carlo runs and the eval on the bundled set (4 s)",
+    "test_persons.py": "the person search on the real photos (4 s)",
+    "test_realscene.py": "the real-scene eval on a subset (2 s)",
+    "test_gestures.py": "the pose model on a real video (2 s)",
+    "test_geometry.py": "hypothesis on the triangle and ray geometry (3 s)",
+    "test_tracker.py": "CAMShift on rendered clips (3 s)",
+    "test_control.py": "hypothesis on the PID and the mixer (2 s)",
+    "test_pointed.py": "the pointed selection on rendered scenes (1 s)",
+    "test_blazepose_math.py": "hypothesis on the ROI and refinement maths",
+}
+
 # Tests whose verdict is a duration or a rate, marked ``timing``: `make check` and `make test`
 # run them alone, after the rest, so that no other test of the run competes for the 2 cores.
 TIMING_TESTS = {
@@ -155,8 +178,11 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.xdist_group(shared[0]))
         if f"{name}::{base}" in TIMING_TESTS:
             item.add_marker(pytest.mark.timing)
+        if name in CPU_BOUND_MODULES:
+            item.add_marker(pytest.mark.cpu_bound)
     check_marker_lists(config, seen, {"SLOW_MODULES": SLOW_MODULES, "SLOW_TESTS": SLOW_TESTS,
-                                      "TIMING_TESTS": TIMING_TESTS},
+                                      "TIMING_TESTS": TIMING_TESTS,
+                                      "CPU_BOUND_MODULES": CPU_BOUND_MODULES},
                        Path(__file__).relative_to(ROOT))
 
 
