@@ -40,7 +40,7 @@ replay: $(STAMP)
 ## runs (see two_stages below); any failing fails it. What CI runs (.ci/run).
 TEST_WORKERS ?= 3
 test: $(STAMP)
-	$(PY) -m ruff check dipd tests tools hil_tests
+	$(PY) -m ruff check conftest.py dipd tests tools hil_tests
 	$(call two_stages,$(TEST_WORKERS),)
 
 ## check: the edit loop: lint, then the tests not marked slow or sitl, the same stages.
@@ -48,7 +48,7 @@ test: $(STAMP)
 CHECK_WORKERS ?= 2
 CHECK_TESTS   := not slow and not sitl
 check: $(STAMP)
-	$(PY) -m ruff check dipd tests tools hil_tests
+	$(PY) -m ruff check conftest.py dipd tests tools hil_tests
 	$(call two_stages,$(CHECK_WORKERS),$(CHECK_TESTS) and )
 
 # PYTEST_ARGS: more options for every run (`make test PYTEST_ARGS=--durations=25`).
@@ -88,7 +88,7 @@ hil: $(STAMP)
 	$(PYTEST) hil_tests
 
 lint: $(STAMP)
-	$(PY) -m ruff check dipd tests tools hil_tests
+	$(PY) -m ruff check conftest.py dipd tests tools hil_tests
 
 ## bench: per-stage latency and fps on this machine
 bench: $(STAMP)

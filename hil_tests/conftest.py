@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from hil_tests.rig import PORT_ENV, ROOT, Rig
+from hil_tests.rig import PORT_ENV, Rig
 from hil_tests.sitl import Sitl, unavailable
 
 DEFAULT_TIMEOUT_S = 60
@@ -60,7 +60,6 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     here = Path(__file__).resolve().parent
     sitl_items: dict[tuple[str, tuple[tuple[str, float], ...]], list[pytest.Item]] = {}
     real_board = bool(os.environ.get(PORT_ENV))
-    seen: set[str] = set()
     for item in items:
         if here in Path(str(item.fspath)).resolve().parents:
             item.add_marker(pytest.mark.hil)
@@ -78,20 +77,13 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
                 item.add_marker(pytest.mark.xdist_group(_group_name(key)))
                 sitl_items.setdefault(key, []).append(item)
             test = item.nodeid.split("::", 1)[-1].split("[", 1)[0]
-            seen.update((name, f"{name}::{test}"))
             if name in SLOW or f"{name}::{test}" in SLOW:
                 item.add_marker(pytest.mark.slow)
     _keep_sitl_runs_together(items, sitl_items)
-    # A stale entry (a renamed test) is an error, not a test quietly moved into `make check`
-    # (not checked under --lf or --sw, which collect only a module's failed tests).
-    if config.getoption("lf", False) or config.getoption("stepwise", False):
-        return
-    picked = {Path(a.split("::", 1)[0]).name for a in config.args if "::" in a}
-    modules = {e.split("::", 1)[0] for e in seen}
-    stale = [e for e in SLOW if e.split("::", 1)[0] in modules - picked and e not in seen]
-    if stale:
-        raise pytest.UsageError(f"{Path(__file__).relative_to(ROOT)}: SLOW names no test "
-                                f"(renamed or removed? fix the list): {'; '.join(stale)}")
+
+
+# The list the root conftest.py checks for entries that name no test.
+MARKER_LISTS = {"SLOW": SLOW}
 
 
 def _keep_sitl_runs_together(items: list[pytest.Item], groups: dict[Any, list[pytest.Item]]

@@ -159,17 +159,14 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     """The lists above, on the tests of this folder (the hook sees hil_tests' items too).
 
     Runs before ``-m`` deselects (a conftest hook comes before the mark plugin's), so a marker
-    added here selects.  An entry that names no collected test is an error, not a silent
-    miss: a renamed test would leave a stage of ``make test`` with nothing to run."""
+    added here selects.  The root conftest.py refuses an entry that names no test."""
     here = Path(__file__).resolve().parent
-    seen: set[str] = set()
     for item in items:
         if Path(str(item.fspath)).resolve().parent != here:
             continue
         name = Path(str(item.fspath)).name
         test = item.nodeid.split("::", 1)[-1]
         base = test.split("[", 1)[0]
-        seen.update((name, f"{name}::{base}"))
         if name in SLOW_MODULES or f"{name}::{base}" in SLOW_TESTS:
             item.add_marker(pytest.mark.slow)
         shared = [f for f in SHARED_RUN_FIXTURES if f in getattr(item, "fixturenames", ())]
@@ -180,26 +177,11 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.timing)
         if name in CPU_BOUND_MODULES:
             item.add_marker(pytest.mark.cpu_bound)
-    check_marker_lists(config, seen, {"SLOW_MODULES": SLOW_MODULES, "SLOW_TESTS": SLOW_TESTS,
-                                      "TIMING_TESTS": TIMING_TESTS,
-                                      "CPU_BOUND_MODULES": CPU_BOUND_MODULES},
-                       Path(__file__).relative_to(ROOT))
 
 
-def check_marker_lists(config: pytest.Config, seen: set[str], lists: dict[str, dict[str, str]],
-                       where: Path) -> None:
-    """Every entry of ``lists`` (``file`` or ``file::test``) names a test collected from a
-    module collected whole (one picked by node id, ``file::test``, is not checked; nor any
-    under ``--lf`` or ``--sw``, which collect only a module's failed tests)."""
-    if config.getoption("lf", False) or config.getoption("stepwise", False):
-        return
-    picked = {Path(a.split("::", 1)[0]).name for a in config.args if "::" in a}
-    modules = {e.split("::", 1)[0] for e in seen}
-    stale = [f"{list_name}: {entry}" for list_name, entries in lists.items() for entry in entries
-             if entry.split("::", 1)[0] in modules - picked and entry not in seen]
-    if stale:
-        raise pytest.UsageError(f"{where}: these entries name no test (renamed or removed? "
-                                f"fix the list): {'; '.join(stale)}")
+# The lists the root conftest.py checks for entries that name no test.
+MARKER_LISTS = {"SLOW_MODULES": SLOW_MODULES, "SLOW_TESTS": SLOW_TESTS,
+                "TIMING_TESTS": TIMING_TESTS, "CPU_BOUND_MODULES": CPU_BOUND_MODULES}
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
