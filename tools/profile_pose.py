@@ -10,6 +10,12 @@ second is pose video against its ceiling::
 
     .venv/bin/python tools/profile_pose.py                 # the bundled sample, 300 frames
     .venv/bin/python tools/profile_pose.py --input ../shared/data/real/dance_pose_1.mp4
+    .venv/bin/python tools/profile_pose.py --cold          # what makes the steps cold
+
+``--cold`` times the ROI warp and the decoding right after each of: the network, an 11 ms
+sleep, 11 ms of a pure-Python loop, and nothing (the other step just ran), interleaved.  Where
+the three 11 ms rows agree, it is the time since the step last ran that makes it cold (a host
+whose caches other tenants share), not what the network evicts.
 """
 
 from __future__ import annotations
@@ -73,14 +79,55 @@ def profile(frames: list[np.ndarray], n: int) -> dict[str, list[float]]:
     return ms
 
 
+COLD_GAP_S = 0.011  # about one landmark inference
+
+
+def cold_steps(frames: list[np.ndarray], n: int) -> dict[tuple[str, str], list[float]]:
+    """Per-call milliseconds of the warp and the decoding after each kind of gap."""
+    pose = BlazePose(Config().pose)
+    if pose.process(frames[0], 0.0) is None or pose._roi is None:
+        raise SystemExit("profile_pose: no person in the first frame")
+    lm, roi = pose.landmarker, pose._roi
+    tensor = lm.preprocess(frames[0], roi).copy()
+    outputs = lm.model.run(tensor)
+
+    def spin() -> None:
+        end = time.perf_counter() + COLD_GAP_S
+        while time.perf_counter() < end:
+            pass
+
+    gaps = {"the network": lambda: lm.model.run(tensor),
+            f"a {COLD_GAP_S * 1e3:.0f} ms sleep": lambda: time.sleep(COLD_GAP_S),
+            f"{COLD_GAP_S * 1e3:.0f} ms of Python": spin, "nothing": lambda: None}
+    steps = {"ROI warp into the tensor": lambda i: lm.preprocess(frames[i % len(frames)], roi),
+             "decoding + heatmap refinement": lambda i: lm.decode(outputs, roi)}
+    ms: dict[tuple[str, str], list[float]] = {}
+    clock = time.perf_counter_ns
+    for i in range(n):
+        for gap, before in gaps.items():
+            for step, run in steps.items():
+                before()
+                t0 = clock()
+                run(i)
+                ms.setdefault((step, gap), []).append((clock() - t0) / 1e6)
+    return ms
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog=__doc__.split("\n\n", 1)[1])
     p.add_argument("--input", type=Path, default=REPO_ROOT / "tests" / "data" / "astronaut.png")
     p.add_argument("--frames", type=int, default=300, help="calls of each row (default 300)")
+    p.add_argument("--cold", action="store_true",
+                   help="time the warp and the decoding after the network, a sleep, a loop")
     args = p.parse_args(argv)
-    ms = profile(load_frames(args.input, (640, 480)), args.frames)
+    frames = load_frames(args.input, (640, 480))
+    if args.cold:
+        for (step, gap), v in cold_steps(frames, max(1, args.frames // 2)).items():
+            print(f"{step:<32} after {gap:<16}{np.median(v):>8.3f} ms (median)")
+        return 0
+    ms = profile(frames, args.frames)
     print(f"{'':<52}{'median ms':>10}{'mean ms':>9}")
     for row, v in ms.items():
         print(f"{row:<52}{np.median(v):>10.3f}{np.mean(v):>9.3f}")
