@@ -94,7 +94,10 @@ def test_sigkill_mid_approach_board_timeout_neutralises(rig: Rig, link: str) -> 
         board, dipd = _approaching(rig, link, "--pilot-timeout", str(pilot_timeout_s),
                                    link={"mavlink": {"pilot_timeout_s": pilot_timeout_s}})
         timeout_s = pilot_timeout_s
-    t_kill = dipd.proc.signal(signal.SIGKILL)
+    if isinstance(board, Board):  # frozen, then killed with nothing in flight to the emulator
+        t_kill = kill_when_drained(dipd, board, quiet_s=min(0.3, timeout_s / 3))
+    else:
+        t_kill = dipd.proc.signal(signal.SIGKILL)
     assert dipd.proc.wait(5.0) == -signal.SIGKILL
     if not isinstance(board, Board):
         time.sleep(timeout_s + MARGIN_S)  # a real board has no log to wait on
@@ -115,7 +118,7 @@ def test_sigkill_mid_approach_board_timeout_neutralises(rig: Rig, link: str) -> 
     cmds = board.commands()
     last = [c for c in cmds if c["t"] < fired["t"]][-1]
     assert not is_neutral(last, link), "dipd could not have sent neutral: it was killed"
-    assert last["t"] <= t_kill + PERIOD_S
+    assert last["t"] <= t_kill  # drained: a starved emulator logs nothing after the kill
     # The failsafe fires one timeout after the last command, give or take the emulator's poll.
     assert timeout_s - 0.01 <= fired["t"] - last["t"] <= timeout_s + 0.1, fired["t"] - last["t"]
     if link == "serial":
