@@ -257,16 +257,16 @@ class PerceptionWorker:
         tr = self.tracker.update(image)
         res.track_reason = tr.reason
         track_box = tuple(int(v) for v in tr.box) if tr.ok else None
-        verdict = None
-        due = frame.t >= self._next_person_check
-        if not self.cfg.mission.person_check_thread:
-            if due:
-                self._next_person_check = frame.t + 1.0 / self.cfg.mission.person_check_hz
-                verdict = self._person_check(frame, image, track_box or box)
-        else:  # the verdict of the check handed over before, then the next one
-            verdict = self._check.take()
-            if due and self._check.submit(lambda b=track_box or box: self._person_check(
-                    frame, image, b)):
+        threaded = self.cfg.mission.person_check_thread
+        verdict = self._check.take() if threaded else None  # the check handed over before
+        if frame.t >= self._next_person_check:  # a check is due: here, or handed over
+            path_box = track_box or box
+            if threaded:
+                started = self._check.submit(
+                    lambda: self._person_check(frame, image, path_box))
+            else:
+                verdict, started = self._person_check(frame, image, path_box), True
+            if started:
                 self._next_person_check = frame.t + 1.0 / self.cfg.mission.person_check_hz
         cancel = None
         if verdict is not None:
