@@ -31,8 +31,6 @@ from dipd.eval.dataset import _HeldPose
 from dipd.geometry import AreaOfInterest
 from dipd.perception import objects as ob
 from dipd.perception.dip import DipPipeline
-from dipd.perception.persons import PersonDetector
-from dipd.perception.pose import BlazePose
 
 
 class SeeingFinder(ob.ObjectFinder):
@@ -70,12 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--list", action="store_true", help="also print every miss")
     args = ap.parse_args(argv)
     cfg: Config = load_config(args.config) if args.config else Config()
-    scenes = rs.load_scenes(args.photos)
-    model = BlazePose(cfg.pose, static=True)
-    rs.attach_poses(scenes, model)
-    rs.attach_persons(scenes, cfg, PersonDetector(model.detector, cfg.objects.person_min_score,
-                                                  cfg.objects.person_max_tiles))
-    cases, _skipped, _on_person = rs.build_cases(scenes, rs.load_objects())
+    composites = rs.load_composites(cfg, args.photos)
+    scenes, cases = composites.scenes, composites.cases
     held, persons = _HeldPose(), rs._HeldPersons()
     kinds: collections.Counter[str] = collections.Counter()
     by: collections.Counter[tuple[str, str]] = collections.Counter()

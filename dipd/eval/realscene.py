@@ -378,6 +378,41 @@ def _rate(hits: list[bool]) -> dict[str, Any]:
             "rate": round(sum(hits) / len(hits), 4) if hits else None}
 
 
+@dataclass
+class Composites:
+    """What every measurement on the real photos starts from: the cut-out objects, the photos
+    with their arms, poses and people, and the composites placed on them."""
+
+    objects: dict[str, np.ndarray]
+    scenes: list[Scene]
+    cases: list[Case]
+    skipped_off_frame: int
+    skipped_on_person: int
+
+
+def load_composites(cfg: Config, photos: Path = DEFAULT_PHOTOS, *, objects_dir: Path = OBJECTS_DIR,
+                    model_pose: bool = False, mirror: bool = True,
+                    arms: tuple[RealArm, ...] | None = None,
+                    kinds: tuple[str, ...] | None = None, seed: int = SEED) -> Composites:
+    """The objects (only ``kinds``, if given), the photos (``mirror``: and their mirror
+    images) with dipd's static pose (``model_pose``: its arm too, else the reference arm) and
+    person search, and the seeded composites (``build_cases``)."""
+    objects = load_objects(objects_dir)
+    if kinds:
+        missing = sorted(set(kinds) - set(objects))
+        if missing:
+            raise InputError(f"{objects_dir}: no object named {', '.join(missing)} "
+                             f"(have {', '.join(objects)})")
+        objects = {k: v for k, v in objects.items() if k in kinds}
+    scenes = load_scenes(photos, mirror=mirror, arms=arms or ARMS)
+    model = BlazePose(cfg.pose, static=True)
+    attach_poses(scenes, model, reference_arm=not model_pose)
+    attach_persons(scenes, cfg, PersonDetector(model.detector, cfg.objects.person_min_score,
+                                               cfg.objects.person_max_tiles))
+    cases, skipped, on_person = build_cases(scenes, objects, seed=seed)
+    return Composites(objects, scenes, cases, skipped, on_person)
+
+
 def run_real_eval(cfg: Config, photos: Path = DEFAULT_PHOTOS, *,
                   objects_dir: Path = OBJECTS_DIR, model_pose: bool = False, mirror: bool = True,
                   arms: tuple[RealArm, ...] | None = None, kinds: tuple[str, ...] | None = None,
@@ -391,19 +426,9 @@ def run_real_eval(cfg: Config, photos: Path = DEFAULT_PHOTOS, *,
     place of dipd's own (tools/selection_ideas.py measures its ideas through it).
     """
     t_start = time.perf_counter()
-    objects = load_objects(objects_dir)
-    if kinds:
-        missing = sorted(set(kinds) - set(objects))
-        if missing:
-            raise InputError(f"{objects_dir}: no object named {', '.join(missing)} "
-                             f"(have {', '.join(objects)})")
-        objects = {k: v for k, v in objects.items() if k in kinds}
-    scenes = load_scenes(photos, mirror=mirror, arms=arms or ARMS)
-    model = BlazePose(cfg.pose, static=True)
-    attach_poses(scenes, model, reference_arm=not model_pose)
-    attach_persons(scenes, cfg, PersonDetector(model.detector, cfg.objects.person_min_score,
-                                                           cfg.objects.person_max_tiles))
-    cases, skipped, on_person = build_cases(scenes, objects, seed=seed)
+    c = load_composites(cfg, photos, objects_dir=objects_dir, model_pose=model_pose,
+                        mirror=mirror, arms=arms, kinds=kinds, seed=seed)
+    objects, scenes, cases = c.objects, c.scenes, c.cases
     variants = variants or default_variants()
     held = _HeldPose()
     held_persons = _HeldPersons()
@@ -472,8 +497,8 @@ def run_real_eval(cfg: Config, photos: Path = DEFAULT_PHOTOS, *,
                        "reference arm, dipd's pose for the body",
         "scenes": [{"name": s.name, "arm": s.side, "pose_found": s.pose is not None,
                     "pose_error_forearms": s.pose_error} for s in scenes],
-        "cases": len(placed), "empty": len(empty), "skipped_off_frame": skipped,
-        "skipped_on_person": on_person,
+        "cases": len(placed), "empty": len(empty), "skipped_off_frame": c.skipped_off_frame,
+        "skipped_on_person": c.skipped_on_person,
         "distances": list(DISTANCES), "angles_deg": list(ANGLES_DEG),
         "methods": methods, "seconds": round(time.perf_counter() - t_start, 2),
     }
