@@ -1,10 +1,16 @@
-"""The suite-wide check of the marker lists (one rule for ``tests/`` and ``hil_tests/``).
+"""Suite-wide rules for ``tests/`` and ``hil_tests/``: hypothesis without deadlines, and the
+check of the marker lists.
 
-Each folder's conftest lists which of its tests are slow, timing or cpu_bound, and why, and
-names those lists in ``MARKER_LISTS``.  An entry that names no collected test is an error, not
-a silent miss: a renamed test would leave a stage of ``make test`` with nothing to run, or move
-a slow test into ``make check``.  This hook runs before ``-m`` deselects (a conftest's hook
-comes before the mark plugin's), so it sees every collected test.
+Hypothesis fails an example that takes longer than its deadline (200 ms by default): a verdict
+on a duration, which on a loaded machine (or at ``make test``'s nice 19, where the cpu_bound
+tests run) fails tests whose code is right.  Durations are judged by the ``timing`` tests
+alone; a hung test is caught by pytest-timeout.
+
+The marker lists: each folder's conftest lists which of its tests are slow, timing or
+cpu_bound, and why, and names those lists in ``MARKER_LISTS``.  An entry that names no
+collected test is an error, not a silent miss: a renamed test would leave a stage of ``make
+test`` with nothing to run, or move a slow test into ``make check``.  The hook runs before
+``-m`` deselects (a conftest's hook comes before the mark plugin's): it sees every test.
 """
 
 from __future__ import annotations
@@ -12,6 +18,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+settings.register_profile("dipd", deadline=None)
+settings.load_profile("dipd")
 
 ROOT = Path(__file__).resolve().parent
 
