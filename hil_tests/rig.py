@@ -197,10 +197,16 @@ class Board:
 
     def wait_event(self, pred: Callable[[dict[str, Any]], bool], timeout: float, what: str,
                    after: float = 0.0) -> dict[str, Any]:
-        """The first logged event after ``after`` (monotonic) that satisfies ``pred``."""
+        """The first logged event after ``after`` (monotonic) that satisfies ``pred``; on a
+        timeout the message also has the board's last events (what it saw instead)."""
         def find() -> dict[str, Any] | None:
             return next((e for e in self.events() if e["t"] > after and pred(e)), None)
-        return wait_until(find, timeout, what)
+        try:
+            return wait_until(find, timeout, what)
+        except AssertionError as e:
+            tail = [ev for ev in self.events() if ev["t"] > after][-6:]
+            raise AssertionError(f"{e}; the board's last events after t={after:.2f}: "
+                                 f"{tail}") from None
 
     def replug(self) -> float:
         """Pull the cable and plug in a new one at the same path (SIGUSR1)."""

@@ -189,8 +189,11 @@ def test_garbage_on_the_line_is_counted_dropped_and_never_applied(rig: Rig) -> N
     script = rig.write_script(mission_script(grow_from=2.5, grow_to=6.0))
     dipd = rig.start_dipd(rig.config(board, script), "--once")
     t_approach = dipd.wait_state("APPROACH", 20.0)["t"]
-    first = board.wait_event(lambda e: e["event"] == "setpoint" and e["result"] == "ok", 10.0,
-                             "an applied setpoint", after=t_approach)
+    try:
+        first = board.wait_event(lambda e: e["event"] == "setpoint" and e["result"] == "ok",
+                                 10.0, "an applied setpoint", after=t_approach)
+    except AssertionError as e:  # (seen once beside a busy core: which state was dipd in?)
+        raise AssertionError(f"{e}; dipd's transitions: {dipd.transitions()}") from None
     # Host → board: the test writes junk into the same serial line while dipd streams.
     rng = random.Random(11)
     sent: dict[str, int] = {}
