@@ -108,6 +108,9 @@ CPU_BOUND_MODULES = {
     "test_blazepose_math.py": "hypothesis on the ROI and refinement maths",
 }
 
+# Started first by every run that collects them: the longest of all (60-100 s at nice 19).
+LONGEST_FIRST = {"test_install.py": "make install: a venv and pip"}
+
 # Tests whose verdict is a duration or a rate, marked ``timing``: `make check` and `make test`
 # run them alone, after the rest, so that no other test of the run competes for the 2 cores.
 TIMING_TESTS = {
@@ -177,11 +180,15 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.timing)
         if name in CPU_BOUND_MODULES:
             item.add_marker(pytest.mark.cpu_bound)
+    # The longest test first (stable: every other order kept), so that no worker starts it
+    # last and the run waits on its tail alone.
+    items.sort(key=lambda item: Path(str(item.fspath)).name not in LONGEST_FIRST)
 
 
 # The lists the root conftest.py checks for entries that name no test.
 MARKER_LISTS = {"SLOW_MODULES": SLOW_MODULES, "SLOW_TESTS": SLOW_TESTS,
-                "TIMING_TESTS": TIMING_TESTS, "CPU_BOUND_MODULES": CPU_BOUND_MODULES}
+                "TIMING_TESTS": TIMING_TESTS, "CPU_BOUND_MODULES": CPU_BOUND_MODULES,
+                "LONGEST_FIRST": LONGEST_FIRST}
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
