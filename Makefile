@@ -62,11 +62,12 @@ PYTEST_ARGS ?=
 #    a real-time test. (Three equal workers over every test did: ArduSub SITL's failsafe test
 #    once saw "Lost manual control" beside the CPU-bound tests.) Their report follows.
 # 2. The timing tests alone, so that no other test shares the cores with a verdict on a duration.
-# An empty run is exit 5, a failure: tests/conftest.py refuses a marker list naming no test, so
-# that a rename cannot empty one.
+# An empty run is exit 5, a failure: the root conftest.py refuses a marker list entry naming no
+# test, so that a rename cannot empty one.
 define two_stages
 	rc=0; bg=0; log=$$(mktemp); \
-	nice -n 19 $(PYTEST) -q -n 2 -p no:cacheprovider -m "$(2)cpu_bound and not timing" \
+	nice -n 19 $(PYTEST) -q -n 2 --dist loadgroup -p no:cacheprovider \
+	  -m "$(2)cpu_bound and not timing" \
 	  $(PYTEST_ARGS) >$$log 2>&1 & pid=$$!; \
 	$(PYTEST) -q -n $(1) --dist loadgroup -m "$(2)not cpu_bound and not timing" $(PYTEST_ARGS) \
 	  || rc=$$?; \
