@@ -27,6 +27,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from dipd.config import LinkConfig, MavlinkLinkConfig
 from dipd.control.setpoint import Setpoint
+from dipd.links import mavlink
 from dipd.links.base import LinkError, LinkStatus
 from dipd.links.emulators.autopilot import AutopilotSim, AutopilotSimConfig
 from dipd.links.mavlink import (
@@ -513,14 +514,15 @@ def test_dipd_s_own_heartbeat_is_never_taken_for_the_ground_station_s(rig) -> No
     assert s.gcs_age_s is None
 
 
-def test_a_failed_write_marks_the_link_down_until_it_is_reopened(rig) -> None:
+def test_a_failed_write_marks_the_link_down_until_it_is_reopened(
+        rig, monkeypatch: pytest.MonkeyPatch) -> None:
     r = rig()
     r.until(lambda s: s.connected and s.last_rx_age_s is not None)
 
-    def broken(_buf: bytes) -> int:
+    def broken(_ser: object, _buf: bytes, _timeout_s: float) -> None:
         raise OSError("Input/output error")
 
-    r.link._conn.port.write = broken  # the USB adapter went away mid-write
+    monkeypatch.setattr(mavlink, "write_all", broken)  # the USB adapter went away mid-write
     with pytest.raises(LinkError, match="write failed"):
         r.link.send(Setpoint(surge=0.2))
     s = r.link.poll(r.t)

@@ -264,6 +264,31 @@ def test_write_timeout_when_the_line_backs_up(board: PtyBoard) -> None:
     assert not link.is_open
 
 
+def test_a_stall_after_a_complete_write_is_not_a_write_timeout(
+        board: PtyBoard, monkeypatch: pytest.MonkeyPatch) -> None:
+    """dipd descheduled for 60 ms right after its bytes left (a loaded companion computer),
+    against a write timeout of 20 ms: every byte was written, so the link stays up (pyserial's
+    own write reported a timeout here, and the daemon took the link for a wedged one)."""
+    link = SerialLink(_cfg(board.path, rate=200.0))  # write timeout 20 ms
+    link.open()
+    real_write = os.write
+
+    def write_then_stall(fd: int, data: bytes | memoryview) -> int:
+        n = real_write(fd, data)
+        time.sleep(0.06)
+        return n
+
+    link.arm()
+    _poll_until(link, lambda s: s.armed, what="ARM acknowledged")
+    monkeypatch.setattr(os, "write", write_then_stall)
+    link.send(Setpoint(surge=0.25))
+    monkeypatch.undo()
+    assert link.is_open
+    wait_for(lambda: board.events("setpoint"), what="setpoint at the board")
+    assert board.events("setpoint")[-1].result == "ok"
+    link.close()
+
+
 def test_close_and_reopen_counts_a_reconnect(board: PtyBoard, link: SerialLink) -> None:
     link.arm()
     _poll_until(link, lambda s: s.armed)

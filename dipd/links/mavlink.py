@@ -58,6 +58,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from dipd.config import LinkConfig, MavlinkLinkConfig
 from dipd.control.setpoint import Setpoint
 from dipd.links.base import FarEnd, LinkError, LinkStatus, ThrusterLink
+from dipd.links.serial_write import write_all
 
 UINT16_MAX = 65535
 CHANNEL_IGNORE = UINT16_MAX  # "ignore this field" on every channel, 1–18
@@ -79,6 +80,7 @@ TCP_LINGER_S = 0.2  # reading before a TCP close, so the last words are taken (s
 MANUAL_CONTROL_FULL = 1000  # MANUAL_CONTROL axes are −1000..1000 (z: 0..1000, 500 = neutral)
 #: The longest a ``tcp:`` open may take: one connect attempt (the daemon's backoff retries).
 TCP_CONNECT_S = 1.0
+WRITE_TIMEOUT_S = 0.1  # a serial autopilot with no room for this long has stopped reading
 
 
 def pwm_for(cmd: float, neutral: int, pwm_range: int, sign: int = 1) -> int:
@@ -190,9 +192,7 @@ class _Writer:
         ser = getattr(self.conn, "port", None)
         try:
             if isinstance(self.conn, mavutil.mavserial):
-                n = ser.write(bytes(buf))
-                if n is not None and n != len(buf):
-                    raise OSError(f"short write ({n} of {len(buf)} bytes)")
+                write_all(ser, bytes(buf), WRITE_TIMEOUT_S)
             else:
                 self.conn.write(bytes(buf))
         except Exception as exc:  # pyserial raises SerialException/SerialTimeoutException
@@ -297,7 +297,7 @@ class MavlinkLink(ThrusterLink):
             raise LinkError(f"mavlink {port}: cannot open: {exc}") from exc
         ser = getattr(conn, "port", None)
         if isinstance(conn, mavutil.mavserial) and ser is not None:
-            ser.write_timeout = 0.1  # a peer that stops reading must not hang the daemon
+            ser.write_timeout = WRITE_TIMEOUT_S  # a peer that stops reading must not hang us
         writer = _Writer(conn, port, self._mark_failed)
         self._mav = mavlink2.MAVLink(writer, srcSystem=self.m.system_id,
                                      srcComponent=self.m.component_id)

@@ -22,6 +22,7 @@ from dipd.config import LinkConfig
 from dipd.control.setpoint import Setpoint
 from dipd.links.base import FarEnd, LinkError, LinkStatus, ThrusterLink
 from dipd.links.protocol import HostSession
+from dipd.links.serial_write import write_all
 
 
 class SerialLink(ThrusterLink):
@@ -124,13 +125,11 @@ class SerialLink(ThrusterLink):
         if self._ser is None:
             raise LinkError(f"serial link {self.port}: not open")
         try:
-            n = self._ser.write(data)
+            write_all(self._ser, data, self.write_timeout_s)
         except serial.SerialTimeoutException as exc:
-            raise self._fail(f"write timed out after {self.write_timeout_s:.3f} s") from exc
+            raise self._fail(str(exc)) from exc
         except (serial.SerialException, OSError) as exc:
             raise self._fail(f"write failed: {exc}") from exc
-        if n is not None and n != len(data):
-            raise self._fail(f"short write ({n} of {len(data)} bytes)")
 
     def _fail(self, what: str) -> LinkError:
         """Close a failed device at once, so later calls say "not open" instead of guessing."""
