@@ -40,11 +40,17 @@ ROWS = ("network, the same tensor again", "network, on a freshly warped input (t
         "filters", "next ROI", "pose video, all of it")
 
 
-def profile(frames: list[np.ndarray], n: int) -> dict[str, list[float]]:
-    """Per-call milliseconds of each row, ``n`` frames, alternating call by call."""
+def tracking_pose(frames: list[np.ndarray]) -> BlazePose:
+    """dipd's pose in video mode, tracking the person of the first frame."""
     pose = BlazePose(Config().pose)
     if pose.process(frames[0], 0.0) is None or pose._roi is None:
         raise SystemExit("profile_pose: no person in the first frame")
+    return pose
+
+
+def profile(frames: list[np.ndarray], n: int) -> dict[str, list[float]]:
+    """Per-call milliseconds of each row, ``n`` frames, alternating call by call."""
+    pose = tracking_pose(frames)
     lm = pose.landmarker
     start_roi = pose._roi
     same = lm.preprocess(frames[0], start_roi).copy()
@@ -84,9 +90,7 @@ COLD_GAP_S = 0.011  # about one landmark inference
 
 def cold_steps(frames: list[np.ndarray], n: int) -> dict[tuple[str, str], list[float]]:
     """Per-call milliseconds of the warp and the decoding after each kind of gap."""
-    pose = BlazePose(Config().pose)
-    if pose.process(frames[0], 0.0) is None or pose._roi is None:
-        raise SystemExit("profile_pose: no person in the first frame")
+    pose = tracking_pose(frames)
     lm, roi = pose.landmarker, pose._roi
     tensor = lm.preprocess(frames[0], roi).copy()
     outputs = lm.model.run(tensor)

@@ -150,12 +150,14 @@ class IdeaFinder(ob.ObjectFinder):
 
     def colour_keypoints(self, colour: np.ndarray, crop: np.ndarray, region: ob.SearchRegion
                          ) -> ob.Keypoints:
+        # On the colour thread, beside the grey search: the colour detector, never ``_sift``.
         if self.idea == "colour features at full resolution":
-            return ob.Keypoints.concat([self.keypoints(c, region) for c in ob.opponent(colour)])
+            return ob.Keypoints.concat([self.keypoints(c, region, sift=self._colour_sift)
+                                        for c in ob.opponent(colour)])
         if self.idea.startswith("colour features: only "):
             o1, o2 = ob.opponent(colour)
             chan = o1 if "red-green" in self.idea else o2
-            return self.keypoints(chan, region,
+            return self.keypoints(chan, region, sift=self._colour_sift,
                                   factor=ob.COLOUR_SHRINK * self.shrink_factor(crop))
         return super().colour_keypoints(colour, crop, region)
 
