@@ -252,7 +252,10 @@ def test_a_stuck_disk_drops_records_instead_of_blocking(tmp_path) -> None:
     holder: list[McapRecorder] = []
 
     def make() -> None:  # the header write blocks too: build it off the test thread
-        holder.append(McapRecorder(tmp_path, frame_rate=1000.0, max_queue=50, opener=opener))
+        # Chunks of one message: the writer's first record reaches the jammed disk, instead of
+        # a loaded host letting it buffer a chunk's worth and the test count fewer drops.
+        holder.append(McapRecorder(tmp_path, frame_rate=1000.0, max_queue=50, chunk_size=1,
+                                   opener=opener))
         done.set()
 
     threading.Thread(target=make, daemon=True).start()
