@@ -176,19 +176,16 @@ def test_refinement_window_is_nine_cells_as_mediapipe_runs_it() -> None:
     np.testing.assert_allclose(out[0], [34 / 64, 20 / 64], atol=1e-6)
 
 
-@pytest.mark.parametrize(("scale", "offset"), [(1 / 255, 0.0), (2 / 255, -1.0)])
-def test_input_tensor_is_the_rgb_crop_scaled_into_one_reused_buffer(scale, offset) -> None:
+def test_input_tensor_is_the_bgr_crop_warped_into_one_reused_buffer() -> None:
     import cv2
 
     rng = np.random.default_rng(3)
     frame = rng.integers(0, 256, (120, 200, 3), dtype=np.uint8)
     roi = Roi(90.0, 70.0, 150.0, 0.4)  # rotated, partly outside the frame
-    inp = InputTensor(64, scale, offset, cv2.BORDER_REPLICATE)
+    inp = InputTensor(64, cv2.BORDER_REPLICATE)
     got = inp.fill(frame, roi)
-    crop = roi.crop(frame, 64, cv2.BORDER_REPLICATE)
-    want = cv2.cvtColor(crop, cv2.COLOR_BGR2RGB).astype(np.float32) * scale + offset
-    assert got.shape == (1, 64, 64, 3) and got.dtype == np.float32
-    np.testing.assert_allclose(got[0], want, atol=1e-6)
+    assert got.shape == (1, 64, 64, 3) and got.dtype == np.uint8
+    np.testing.assert_array_equal(got[0], roi.crop(frame, 64, cv2.BORDER_REPLICATE))
     assert inp.fill(frame[::-1].copy(), roi) is got  # the same buffer, refilled
     with pytest.raises(ValueError, match="uint8 BGR"):
         inp.fill(frame.astype(np.float32), roi)
@@ -256,7 +253,8 @@ def test_a_landmark_model_whose_heatmap_has_no_fixed_size_is_refused_by_name() -
 
     outputs = [("landmarks", (1, 195)), ("pose_flag", (1, 1)), ("heatmap", (1, "h", "w", 39))]
     path = Path("models/odd_landmarks.onnx")
-    model = SimpleNamespace(path=path, input_shape=(1, 256, 256, 3), outputs=outputs,
+    model = SimpleNamespace(path=path, input_shape=(1, 256, 256, 3), input_dtype=np.uint8,
+                            outputs=outputs,
                             output_index=lambda *spec: pick_output(path, outputs, spec))
     with pytest.raises(ModelError, match=r"odd_landmarks\.onnx: heatmap output 'heatmap'"):
         LandmarkModel(model)  # type: ignore[arg-type]

@@ -67,8 +67,10 @@ def read_video(path: Path) -> list[np.ndarray]:
 
 
 def calibration_inputs(real: Path) -> list[np.ndarray]:
-    """The landmark network's inputs, as dipd's fp32 pipeline makes them, on real frames."""
+    """The fp32 landmark network's float inputs, from the crops dipd's pipeline makes on real
+    frames (the int8 model is quantized from the unedited, float-input graph)."""
     from dipd.config import Config
+    from dipd.perception.blazepose import LANDMARK_PIXELS
     from dipd.perception.pose import BlazePose
 
     pose = BlazePose(Config().pose, warm_up=False)
@@ -76,9 +78,9 @@ def calibration_inputs(real: Path) -> list[np.ndarray]:
     original = pose.landmarker.preprocess
 
     def keep(frame: np.ndarray, roi) -> np.ndarray:  # type: ignore[no-untyped-def]
-        tensor = original(frame, roi)
-        inputs.append(tensor.copy())
-        return tensor
+        crop = original(frame, roi)
+        inputs.append(LANDMARK_PIXELS.to_float(crop))
+        return crop
 
     pose.landmarker.preprocess = keep  # type: ignore[method-assign]
     frames = read_video(real / VIDEO)

@@ -144,16 +144,15 @@ def load_models_timed(cfg: Config) -> list[tuple[str, list[str], float, float]]:
     """
     import numpy as np
 
-    from dipd.perception.models import OnnxModel, resolve_models_dir
+    from dipd.perception.pose import open_models
 
-    models_dir = resolve_models_dir(cfg.pose.models_dir)
     out = []
-    for name in (cfg.pose.detector_model, cfg.pose.landmark_model):
-        model = OnnxModel(models_dir / name, cfg.pose.runtime, models_dir / "NOTICE")
+    for model in open_models(cfg.pose):
         warm = model.warm_up()
         t0 = time.perf_counter()
-        model.run(np.zeros(model.input_shape, dtype=np.float32))
-        out.append((name, list(model.providers), warm, (time.perf_counter() - t0) * 1e3))
+        model.run(np.zeros(model.input_shape, dtype=model.input_dtype))
+        out.append((model.path.name, list(model.providers), warm,
+                    (time.perf_counter() - t0) * 1e3))
     return out
 
 

@@ -11,6 +11,9 @@ so that dipd's landmarks agree with MediaPipe's own to a few pixels:
   39 landmarks × (x, y, z, visibility logit, presence logit), refined by a 9×9 weighted mean
   over the sigmoid of their heatmaps.
 
+Both sessions take the warped uint8 BGR crop itself: the colour order and the value range are
+folded into each network's first convolution at load (:mod:`dipd.perception.pixel_input`).
+
 All coordinates leave this module in image pixels.
 """
 
@@ -24,6 +27,7 @@ import numpy as np
 
 from dipd.errors import ModelError
 from dipd.perception.models import OnnxModel, OutputSpec
+from dipd.perception.pixel_input import PixelScaling
 
 DETECTOR_SIZE = 224
 LANDMARK_SIZE = 256
@@ -49,6 +53,10 @@ LANDMARK_OUTPUTS: tuple[OutputSpec, ...] = (
     ("shape (1, 1)", lambda s: tuple(s) == (1, 1)),
     ("shape (1, 64, 64, 39)", lambda s: len(s) == 4 and s[-1] == NUM_LANDMARKS),
 )
+# How each network's float RGB input is made from pixels; the sessions take the uint8 BGR crop
+# and do this in their first convolution (dipd/perception/pixel_input.py).
+DETECTOR_PIXELS = PixelScaling(2.0 / 255.0, -1.0)  # [−1, 1]
+LANDMARK_PIXELS = PixelScaling(1.0 / 255.0, 0.0)  # [0, 1]
 SEGMENTATION_OUTPUT: OutputSpec = (
     "shape (1, 256, 256, 1)", lambda s: len(s) == 4 and s[-1] == 1 and s[1] == s[2]
 )
@@ -111,29 +119,30 @@ class Roi:
 
 
 class InputTensor:
-    """A network's preallocated NHWC float input, filled from a rotated ROI of a BGR frame.
+    """A network's preallocated 1×S×S×3 uint8 BGR input: a rotated ROI of a frame, warped into it.
 
-    Per frame: one affine warp (crop, rotation, resampling) into a preallocated uint8 crop,
-    then the colour order and the affine value scale ``pixel·scale + offset`` into the float
-    tensor, with nothing allocated.  The returned tensor is overwritten by the next ``fill``.
+    One affine warp (crop, rotation, bilinear resampling) and nothing allocated: the colour
+    order and value scale the network wants are in its graph (:mod:`.pixel_input`).  The
+    returned tensor is overwritten by the next ``fill``.
     """
 
-    def __init__(self, size: int, scale: float, offset: float, border: int) -> None:
-        self.size, self.scale, self.offset, self.border = size, scale, offset, border
-        self._crop = np.empty((size, size, 3), np.uint8)
-        self._rgb = np.empty((size, size, 3), np.uint8)
-        self.tensor = np.empty((1, size, size, 3), np.float32)
+    def __init__(self, size: int, border: int) -> None:
+        self.size, self.border = size, border
+        self.tensor = np.empty((1, size, size, 3), np.uint8)
 
     def fill(self, frame_bgr: np.ndarray, roi: Roi) -> np.ndarray:
         if frame_bgr.dtype != np.uint8 or frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3:
             raise ValueError(f"expected an H×W×3 uint8 BGR frame, got {frame_bgr.dtype} "
                              f"{frame_bgr.shape}")
-        roi.crop(frame_bgr, self.size, self.border, dst=self._crop)
-        cv2.cvtColor(self._crop, cv2.COLOR_BGR2RGB, dst=self._rgb)
-        # addWeighted is OpenCV's one-pass saturate(a·x + b·y + c) with a float output.
-        cv2.addWeighted(self._rgb, self.scale, self._rgb, 0.0, self.offset, dst=self.tensor[0],
-                        dtype=cv2.CV_32F)
+        roi.crop(frame_bgr, self.size, self.border, dst=self.tensor[0])
         return self.tensor
+
+
+def check_takes_pixels(model: OnnxModel, what: str, expect: tuple[int, ...]) -> None:
+    """A ModelError naming the file unless ``model`` takes ``expect``-shaped uint8 crops."""
+    if model.input_shape != expect or model.input_dtype != np.uint8:
+        raise ModelError(f"{model.path}: {what} input {model.input_dtype} {model.input_shape}, "
+                         f"expected uint8 {expect} (load it with pixels={what.upper()}_PIXELS)")
 
 
 def roi_from_keypoints(center: np.ndarray, scale_point: np.ndarray) -> Roi:
@@ -225,15 +234,13 @@ class PoseDetector:
     def __init__(self, model: OnnxModel, min_score: float = 0.5) -> None:
         self.model = model
         self.min_score = min_score
-        expect = (1, DETECTOR_SIZE, DETECTOR_SIZE, 3)
-        if model.input_shape != expect:
-            raise ModelError(f"{model.path}: detector input {model.input_shape}, expected {expect}")
+        check_takes_pixels(model, "detector", (1, DETECTOR_SIZE, DETECTOR_SIZE, 3))
         self._i_reg, self._i_score = (model.output_index(*o) for o in DETECTOR_OUTPUTS)
         self.anchors = ssd_anchors()
-        self._input = InputTensor(DETECTOR_SIZE, 2.0 / 255.0, -1.0, cv2.BORDER_CONSTANT)
+        self._input = InputTensor(DETECTOR_SIZE, cv2.BORDER_CONSTANT)
 
     def preprocess(self, frame_bgr: np.ndarray) -> tuple[np.ndarray, Roi]:
-        """The letterboxed frame as the detector's [−1, 1] input (reused by the next call)."""
+        """The letterboxed frame as the detector's input (reused by the next call)."""
         h, w = frame_bgr.shape[:2]
         roi = letterbox_roi(w, h)
         return self._input.fill(frame_bgr, roi), roi
@@ -371,11 +378,9 @@ class LandmarkModel:
 
     def __init__(self, model: OnnxModel) -> None:
         self.model = model
-        expect = (1, LANDMARK_SIZE, LANDMARK_SIZE, 3)
-        if model.input_shape != expect:
-            raise ModelError(f"{model.path}: landmark input {model.input_shape}, expected {expect}")
+        check_takes_pixels(model, "landmark", (1, LANDMARK_SIZE, LANDMARK_SIZE, 3))
         self._i_lm, self._i_flag, self._i_hm = (model.output_index(*o) for o in LANDMARK_OUTPUTS)
-        self._input = InputTensor(LANDMARK_SIZE, 1.0 / 255.0, 0.0, cv2.BORDER_REPLICATE)
+        self._input = InputTensor(LANDMARK_SIZE, cv2.BORDER_REPLICATE)
         name, shape = model.outputs[self._i_hm]
         if not all(isinstance(d, int) for d in shape[1:]):
             raise ModelError(f"{model.path}: heatmap output {name!r} of shape {shape}: "
@@ -383,7 +388,7 @@ class LandmarkModel:
         self._refiner = HeatmapRefiner(shape[1:], side=LANDMARK_SIZE)  # tables built once
 
     def preprocess(self, frame_bgr: np.ndarray, roi: Roi) -> np.ndarray:
-        """The ROI as the landmark model's [0, 1] input (reused by the next call)."""
+        """The ROI as the landmark model's input (reused by the next call)."""
         return self._input.fill(frame_bgr, roi)
 
     def decode(self, outputs: list[np.ndarray], roi: Roi) -> LandmarkOutput:

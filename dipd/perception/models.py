@@ -10,8 +10,10 @@ from its cache).
 
 A caller may name the outputs it reads (``keep``): the graph is then cut, in memory, to what
 those outputs need before onnxruntime sees it, so a network's unread heads (the landmark model's
-256×256 person segmentation is half its time) are never computed.  The file on disk, and so
-its hash, stays the converted MediaPipe model.
+256×256 person segmentation is half its time) are never computed.  A caller may also say how
+the network's float input is made from pixels (``pixels``): the session then takes the uint8
+BGR crop, the conversion folded into the graph (:mod:`dipd.perception.pixel_input`).  The file
+on disk, and so its hash, stays the converted MediaPipe model.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import numpy as np
 
 from dipd.config import RuntimeConfig
 from dipd.errors import ModelError
+from dipd.perception.pixel_input import PixelScaling, take_bgr8
 
 log = logging.getLogger(__name__)
 
@@ -173,51 +176,64 @@ def pick_output(path: Path, outputs: Sequence[tuple[str, tuple[object, ...]]],
     return hits[0]
 
 
-def cut_to_outputs(path: Path, keep: Sequence[OutputSpec]) -> tuple[bytes, int, int]:
-    """The model at ``path`` cut to the outputs ``keep`` names, as bytes for onnxruntime.
-
-    Returns (model bytes, nodes before, nodes after).  The kept outputs come in ``keep``'s
-    order; every node and weight that only an unkept output needs is gone.
-    """
+def load_proto(path: Path) -> Any:
+    """The onnx ModelProto at ``path``, else a ModelError naming the file."""
     import onnx
-    import onnx.utils
 
     try:
         data = path.read_bytes()
     except OSError as exc:
         raise ModelError(f"{path}: cannot read ({exc.strerror or exc})") from None
     try:
-        proto = onnx.load_model_from_string(data)
+        return onnx.load_model_from_string(data)
     except Exception as exc:  # onnx raises protobuf's DecodeError and its own types
         raise ModelError(f"{path}: onnx cannot load it: not an ONNX model ({exc})") from None
+
+
+def cut_proto(proto: Any, path: Path, keep: Sequence[OutputSpec]) -> Any:
+    """``proto`` cut to the outputs ``keep`` names, in ``keep``'s order: every node and weight
+    that only an unkept output needs is gone (``proto`` itself when nothing is cut)."""
+    import onnx.utils
+
     graph = proto.graph
     outputs = [(o.name, _shape(o)) for o in graph.output]
     names = [outputs[pick_output(path, outputs, spec)][0] for spec in keep]
-    before = len(graph.node)
     if names == [n for n, _s in outputs]:
-        return data, before, before
+        return proto
     weights = {t.name for t in graph.initializer}
     inputs = [i.name for i in graph.input if i.name not in weights]
-    cut = onnx.utils.Extractor(proto).extract_model(inputs, names)
-    return cut.SerializeToString(), before, len(cut.graph.node)
+    return onnx.utils.Extractor(proto).extract_model(inputs, names)
+
+
+def cut_to_outputs(path: Path, keep: Sequence[OutputSpec]) -> tuple[bytes, int, int]:
+    """The model at ``path`` cut by :func:`cut_proto`, as bytes for onnxruntime.
+
+    Returns (model bytes, nodes before, nodes after).
+    """
+    proto = load_proto(path)
+    cut = cut_proto(proto, path, keep)
+    return cut.SerializeToString(), len(proto.graph.node), len(cut.graph.node)
 
 
 class OnnxModel:
     """One onnxruntime session with its input name and outputs identified by shape.
 
     ``keep``: the outputs the caller reads, in the order it wants them; the graph is cut to
-    them at load (see the module's docstring).  ``None`` loads every output.  ``full``: the
-    file :meth:`uncut` opens (default ``path``; an int8 model, built already cut, names its
-    fp32 source).
+    them at load (see the module's docstring).  ``None`` loads every output.  ``pixels``: the
+    network's float RGB input is ``pixel·scale + offset``; the session then takes the uint8
+    BGR crop instead (:mod:`dipd.perception.pixel_input`).  ``full``: the file :meth:`uncut`
+    opens (default ``path``; an int8 model, built already cut, names its fp32 source).
     """
 
     def __init__(self, path: Path, runtime: RuntimeConfig, notice: Path | None = None,
-                 *, keep: Sequence[OutputSpec] | None = None, full: Path | None = None) -> None:
+                 *, keep: Sequence[OutputSpec] | None = None, pixels: PixelScaling | None = None,
+                 full: Path | None = None) -> None:
         import onnxruntime as ort  # imported here: `dipd --help` should not pay for it
 
         self.path = path
         self.nodes: tuple[int, int] | None = None  # (in the file, run) when cut
         self._load_args = (runtime, notice)
+        self._pixels = pixels
         self._full = full or path  # the file with every output (an int8 file's fp32 source)
         self._uncut: OnnxModel | None = None
         if runtime.verify_hashes:
@@ -235,9 +251,15 @@ class OnnxModel:
         providers = choose_providers(runtime.providers, ort.get_available_providers())
         self.warm_up_ms: float | None = None
         model: str | bytes = str(path)
-        if keep is not None:
-            model, before, after = cut_to_outputs(path, keep)
-            self.nodes = (before, after)
+        if keep is not None or pixels is not None:
+            proto = load_proto(path)
+            if keep is not None:
+                before = len(proto.graph.node)
+                proto = cut_proto(proto, path, keep)
+                self.nodes = (before, len(proto.graph.node))
+            if pixels is not None:
+                take_bgr8(proto, path, pixels)
+            model = proto.SerializeToString()
         try:
             self.session = ort.InferenceSession(model, sess_options=so,
                                                 providers=_session_providers(providers, runtime))
@@ -251,6 +273,7 @@ class OnnxModel:
         inp = self.session.get_inputs()[0]
         self.input_name = inp.name
         self.input_shape = tuple(d if isinstance(d, int) else 1 for d in inp.shape)
+        self.input_dtype = np.dtype(np.uint8 if inp.type == "tensor(uint8)" else np.float32)
         self.outputs = [(o.name, tuple(o.shape)) for o in self.session.get_outputs()]
         cut = ""
         if self.nodes and self.nodes[1] < self.nodes[0]:
@@ -274,7 +297,7 @@ class OnnxModel:
         if self._full == self.path and (self.nodes is None or self.nodes[0] == self.nodes[1]):
             return self
         if self._uncut is None:
-            self._uncut = OnnxModel(self._full, *self._load_args)
+            self._uncut = OnnxModel(self._full, *self._load_args, pixels=self._pixels)
         return self._uncut
 
     def run(self, tensor: np.ndarray) -> list[np.ndarray]:
@@ -283,6 +306,6 @@ class OnnxModel:
     def warm_up(self) -> float:
         """One inference on zeros; returns (and keeps) how long it took, in ms."""
         t0 = time.perf_counter()
-        self.run(np.zeros(self.input_shape, dtype=np.float32))
+        self.run(np.zeros(self.input_shape, dtype=self.input_dtype))
         self.warm_up_ms = (time.perf_counter() - t0) * 1e3
         return self.warm_up_ms

@@ -31,7 +31,9 @@ from dipd.config import PoseConfig
 from dipd.errors import ModelError
 from dipd.perception.blazepose import (
     DETECTOR_OUTPUTS,
+    DETECTOR_PIXELS,
     LANDMARK_OUTPUTS,
+    LANDMARK_PIXELS,
     LandmarkModel,
     PoseDetection,
     PoseDetector,
@@ -81,22 +83,30 @@ class Pose:
         return self.landmarks[:, 3]
 
 
+def open_models(cfg: PoseConfig) -> tuple[OnnxModel, OnnxModel]:
+    """The detector and landmark sessions as the pose stage runs them: cut to the outputs it
+    reads, taking uint8 BGR crops, the landmark model at ``pose.runtime.precision``."""
+    models_dir = resolve_models_dir(cfg.models_dir)
+    notice = models_dir / "NOTICE"
+    det = OnnxModel(models_dir / cfg.detector_model, cfg.runtime, notice, keep=DETECTOR_OUTPUTS,
+                    pixels=DETECTOR_PIXELS)
+    lmk_file = models_dir / model_file(cfg.landmark_model, cfg.runtime.precision)
+    if cfg.runtime.precision != "fp32" and not lmk_file.is_file():
+        raise ModelError(f"{lmk_file}: model file not found (pose.runtime.precision: "
+                         f"{cfg.runtime.precision}; build it with make models-int8)")
+    if cfg.runtime.precision == "int8":
+        log.warning("%s: int8 landmark model; its measured parity with MediaPipe fails "
+                    "(docs/eval.md, int8): for experiments, not for the water", lmk_file.name)
+    lmk = OnnxModel(lmk_file, cfg.runtime, notice, keep=LANDMARK_OUTPUTS, pixels=LANDMARK_PIXELS,
+                    full=models_dir / cfg.landmark_model)
+    return det, lmk
+
+
 class BlazePose:
     """The two-stage BlazePose pipeline with tracking (video mode) or without (static mode)."""
 
     def __init__(self, cfg: PoseConfig, *, static: bool = False, warm_up: bool = True) -> None:
-        models_dir = resolve_models_dir(cfg.models_dir)
-        notice = models_dir / "NOTICE"
-        det = OnnxModel(models_dir / cfg.detector_model, cfg.runtime, notice, keep=DETECTOR_OUTPUTS)
-        lmk_file = models_dir / model_file(cfg.landmark_model, cfg.runtime.precision)
-        if cfg.runtime.precision != "fp32" and not lmk_file.is_file():
-            raise ModelError(f"{lmk_file}: model file not found (pose.runtime.precision: "
-                             f"{cfg.runtime.precision}; build it with make models-int8)")
-        if cfg.runtime.precision == "int8":
-            log.warning("%s: int8 landmark model; its measured parity with MediaPipe fails "
-                        "(docs/eval.md, int8): for experiments, not for the water", lmk_file.name)
-        lmk = OnnxModel(lmk_file, cfg.runtime, notice, keep=LANDMARK_OUTPUTS,
-                        full=models_dir / cfg.landmark_model)
+        det, lmk = open_models(cfg)
         self.detector = PoseDetector(det, cfg.min_detection_confidence)
         self.landmarker = LandmarkModel(lmk)
         self.cfg = cfg
