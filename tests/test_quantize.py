@@ -52,3 +52,34 @@ def test_the_notice_section_is_replaced_not_appended(tmp_path: Path) -> None:
     text = notice.read_text(encoding="utf-8")
     assert text.count(q.BEGIN) == 1 and f"sha256 {'b' * 64}  {q.TARGET}" in text
     assert "a" * 64 not in text and text.endswith("licence text\n")
+
+
+def test_an_int8_qdq_model_takes_the_8_bit_crop_through_explicit_nodes(tmp_path: Path) -> None:
+    """The int8 file (QDQ first, nothing to fold) gets the conversion as nodes of its own, and
+    answers the 8-bit crop exactly as it answers the float input it was quantized for."""
+    from onnxruntime.quantization import QuantFormat, QuantType, quantize_static
+
+    from dipd.perception.blazepose import LANDMARK_PIXELS
+    from dipd.perception.pixel_input import take_bgr8
+
+    q = _tool()
+    data, _before, _after = cut_to_outputs(default_models_dir() / "pose_landmark_full.onnx",
+                                           LANDMARK_OUTPUTS)
+    model = onnx.load_model_from_string(data)
+    q.fold_fp16_weights(model)
+    fp32, int8 = tmp_path / "fp32.onnx", tmp_path / "int8.onnx"
+    onnx.save(model, fp32)
+    rng = np.random.default_rng(2)
+    crops = [rng.integers(0, 256, (1, 256, 256, 3), dtype=np.uint8) for _ in range(3)]
+    quantize_static(str(fp32), str(int8), q.Reader("image", [LANDMARK_PIXELS.to_float(c)
+                                                             for c in crops[:2]]),
+                    quant_format=QuantFormat.QDQ, per_channel=True,
+                    weight_type=QuantType.QInt8, activation_type=QuantType.QUInt8)
+    edited = onnx.load(str(int8))
+    assert take_bgr8(edited, int8, LANDMARK_PIXELS)
+    assert [n.op_type for n in edited.graph.node[:4]] == ["Cast", "Gather", "Mul", "Add"]
+    as_float = LANDMARK_PIXELS.to_float(crops[2])
+    float_in = ort.InferenceSession(str(int8)).run(None, {"image": as_float})
+    pixels_in = ort.InferenceSession(edited.SerializeToString()).run(None, {"image": crops[2]})
+    for u, v in zip(float_in, pixels_in, strict=True):
+        np.testing.assert_array_equal(u, v)
