@@ -58,24 +58,55 @@ def test_bundled_models_fold_the_conversion_into_their_first_conv(name, keep, pi
         np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-4 * max(1.0, np.abs(w).max()))
 
 
-def tiny(first: str, with_bias: bool = True) -> onnx.ModelProto:
-    """image (1×6×6×3 float) → ``first`` → Transpose → Conv(3×3, SAME by the Pad) → output."""
-    w = RNG.normal(size=(4, 3, 3, 3)).astype(np.float32)
+def tiny(first: str = "Pad", with_bias: bool = True, *, pad_value: float | None = None,
+         pad_mode: str = "constant", pads: tuple[int, ...] = (0, 1, 1, 0, 0, 1, 1, 0),
+         conv: dict | None = None, also_read: str | None = None) -> onnx.ModelProto:
+    """image (1×6×6×3 float) → ``first`` → Transpose → Conv(3×3, SAME by the Pad) → out.
+
+    ``also_read``: a tensor (``image``, ``p``, ``t``, ``w``) that an Identity also reads, as a
+    second graph output; ``conv``: the Conv's own attributes (its padding, its group).
+    """
+    conv = conv or {}
+    group = conv.get("group", 1)
+    w = RNG.normal(size=(3 if group == 3 else 4, 3 // group, 3, 3)).astype(np.float32)
     inits = [numpy_helper.from_array(w, "w"),
-             numpy_helper.from_array(np.array([0, 1, 1, 0, 0, 1, 1, 0], np.int64), "pads"),
+             numpy_helper.from_array(np.array(pads, np.int64), "pads"),
              numpy_helper.from_array(np.array(1.5, np.float32), "k")]
     conv_in = ["t", "w"]
     if with_bias:
-        inits.append(numpy_helper.from_array(RNG.normal(size=4).astype(np.float32), "b"))
+        inits.append(numpy_helper.from_array(RNG.normal(size=w.shape[0]).astype(np.float32), "b"))
         conv_in.append("b")
-    lead = (helper.make_node("Pad", ["image", "pads"], ["p"]) if first == "Pad"
+    pad_in = ["image", "pads"]
+    if pad_value is not None:
+        inits.append(numpy_helper.from_array(np.array(pad_value, np.float32), "v"))
+        pad_in.append("v")
+    lead = (helper.make_node("Pad", pad_in, ["p"], mode=pad_mode) if first == "Pad"
             else helper.make_node("Mul", ["image", "k"], ["p"]))
     nodes = [lead, helper.make_node("Transpose", ["p"], ["t"], perm=[0, 3, 1, 2]),
-             helper.make_node("Conv", conv_in, ["out"], kernel_shape=[3, 3])]
+             helper.make_node("Conv", conv_in, ["out"], kernel_shape=[3, 3], **conv)]
+    outputs = [helper.make_tensor_value_info("out", TensorProto.FLOAT, [None] * 4)]
+    if also_read:
+        nodes.append(helper.make_node("Identity", [also_read], ["also"]))
+        outputs.append(helper.make_tensor_value_info("also", TensorProto.FLOAT, [None] * 4))
     graph = helper.make_graph(
         nodes, "tiny", [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 6, 6, 3])],
-        [helper.make_tensor_value_info("out", TensorProto.FLOAT, [1, 4, None, None])], inits)
+        outputs, inits)
     return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+
+
+def edited_equals_float(model: onnx.ModelProto, pixels: PixelScaling) -> bool:
+    """Edit a copy, check it against the float model on one crop; returns whether it folded."""
+    edited = onnx.ModelProto()
+    edited.CopyFrom(model)
+    assert take_bgr8(edited, Path("tiny.onnx"), pixels)
+    onnx.checker.check_model(edited, full_check=True)
+    x = crop(6)
+    for got, want in zip(run(edited, x), run(model, pixels.to_float(x)), strict=True):
+        if got.dtype == np.uint8:  # the Identity of the image itself: the pixels, as given
+            np.testing.assert_array_equal(got, x)
+            continue
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-4)
+    return not any(n.op_type == "Gather" for n in edited.graph.node)
 
 
 @pytest.mark.parametrize("pixels", [PixelScaling(1 / 255, 0.0), PixelScaling(2 / 255, -1.0),
@@ -84,16 +115,58 @@ def tiny(first: str, with_bias: bool = True) -> onnx.ModelProto:
 def test_folded_or_in_nodes_the_outputs_are_the_float_models(pixels, first, with_bias) -> None:
     """A zero Pad folds (its value moved to the pixel the offset maps to 0), with or without a
     bias; anything else before the Transpose gets the conversion in nodes of its own."""
-    model = tiny(first, with_bias)
-    edited = onnx.ModelProto()
-    edited.CopyFrom(model)
-    assert take_bgr8(edited, Path("tiny.onnx"), pixels)
-    onnx.checker.check_model(edited)
-    folded = not any(n.op_type == "Gather" for n in edited.graph.node)
-    assert folded == (first == "Pad")
-    x = crop(6)
-    np.testing.assert_allclose(run(edited, x)[0], run(model, pixels.to_float(x))[0],
-                               rtol=1e-5, atol=1e-4)
+    assert edited_equals_float(tiny(first, with_bias), pixels) == (first == "Pad")
+
+
+OFFSET = PixelScaling(2 / 255, -1.0)
+
+
+@pytest.mark.parametrize(("case", "options", "folds"), [
+    ("a zero Pad value given", {"pad_value": 0.0}, True),
+    ("a Pad value not zero", {"pad_value": 7.0}, False),
+    ("a reflecting Pad", {"pad_mode": "reflect"}, False),
+    ("the Conv pads with zeros itself", {"first": "Mul", "conv": {"pads": [1, 1, 1, 1]}}, False),
+    ("the Conv pads SAME itself", {"conv": {"auto_pad": "SAME_UPPER"}}, False),
+    ("a depthwise first Conv", {"conv": {"group": 3}}, False),
+    ("the image read twice", {"also_read": "image"}, False),
+    ("the Pad's output read twice", {"also_read": "p"}, False),
+    ("the Transpose's output read twice", {"also_read": "t"}, False),
+    ("the weights read twice", {"also_read": "w"}, True),
+])
+def test_each_graph_the_fold_cannot_take_gets_nodes_and_the_same_answer(case, options,
+                                                                        folds) -> None:
+    options = dict(options)
+    first = options.pop("first", "Pad")
+    if first == "Mul":  # no Pad: a Transpose straight from the image, the Conv padding itself
+        model = tiny("Pad", **options)
+        nodes = model.graph.node
+        nodes[1].input[0] = "image"
+        del nodes[0]
+    else:
+        model = tiny(first, **options)
+    assert edited_equals_float(model, OFFSET) == folds, case
+
+
+def test_a_pad_of_the_channels_is_not_a_zero_border() -> None:
+    """(A whole graph padding its channels would not reach a 3-channel convolution.)"""
+    from dipd.perception.pixel_input import _zero_pad
+
+    model = tiny("Pad", pads=(0, 1, 1, 1, 0, 1, 1, 0))
+    assert not _zero_pad(model.graph, model.graph.node[0])
+    model = tiny("Pad")
+    assert _zero_pad(model.graph, model.graph.node[0])
+
+
+def test_a_conv_padding_itself_still_folds_without_an_offset() -> None:
+    model = tiny("Pad", conv={"pads": [1, 1, 1, 1]})
+    assert edited_equals_float(model, LANDMARK_PIXELS)
+
+
+def test_new_names_do_not_collide_with_the_graphs() -> None:
+    model = tiny("Pad")
+    model.graph.node[0].output[0] = "image__float"  # the name the edit would take
+    model.graph.node[1].input[0] = "image__float"
+    assert edited_equals_float(model, OFFSET)
 
 
 def test_a_uint8_input_is_taken_as_given_and_a_non_image_is_refused() -> None:
@@ -110,6 +183,26 @@ def test_a_uint8_input_is_taken_as_given_and_a_non_image_is_refused() -> None:
     two.graph.input.append(helper.make_tensor_value_info("extra", TensorProto.FLOAT, [1]))
     with pytest.raises(ModelError, match=r"two\.onnx: 2 inputs, expected one image"):
         take_bgr8(two, Path("two.onnx"), LANDMARK_PIXELS)
+    echo = tiny("Pad")
+    echo.graph.output.append(helper.make_tensor_value_info("image", TensorProto.FLOAT, None))
+    with pytest.raises(ModelError, match=r"echo\.onnx: input 'image' is also an output"):
+        take_bgr8(echo, Path("echo.onnx"), LANDMARK_PIXELS)
+
+
+def test_the_pose_stages_refuse_a_session_that_takes_floats(tmp_path: Path) -> None:
+    """Loaded without ``pixels=``, a network would be fed 8-bit crops it does not expect."""
+    from dipd.config import Config
+    from dipd.perception.blazepose import LandmarkModel, PoseDetector
+    from dipd.perception.models import OnnxModel
+
+    models = default_models_dir()
+    runtime = Config().pose.runtime
+    for name, stage in (("pose_landmark_full.onnx", LandmarkModel),
+                        ("pose_detection.onnx", PoseDetector)):
+        model = OnnxModel(models / name, runtime, models / "NOTICE")
+        assert model.input_dtype == np.float32
+        with pytest.raises(ModelError, match=rf"{name}: \w+ input float32 .* expected uint8"):
+            stage(model)
 
 
 def test_to_float_is_the_rgb_order_scaled_in_float32() -> None:

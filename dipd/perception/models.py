@@ -32,13 +32,16 @@ import numpy as np
 
 from dipd.config import RuntimeConfig
 from dipd.errors import ModelError
-from dipd.perception.pixel_input import PixelScaling, take_bgr8
+from dipd.perception.pixel_input import PixelScaling, data_inputs, take_bgr8
 
 log = logging.getLogger(__name__)
 
 # An output the caller reads: a description for errors, and a test of its shape.
 OutputSpec = tuple[str, Callable[[tuple[object, ...]], bool]]
 
+# The input types a session is fed with (onnxruntime's names → numpy's).
+INPUT_TYPES = {"tensor(uint8)": np.uint8, "tensor(float)": np.float32,
+               "tensor(float16)": np.float16}
 NOTICE_LINE = re.compile(r"^sha256 ([0-9a-f]{64})  (\S+\.onnx)\s*$")
 
 
@@ -200,8 +203,7 @@ def cut_proto(proto: Any, path: Path, keep: Sequence[OutputSpec]) -> Any:
     names = [outputs[pick_output(path, outputs, spec)][0] for spec in keep]
     if names == [n for n, _s in outputs]:
         return proto
-    weights = {t.name for t in graph.initializer}
-    inputs = [i.name for i in graph.input if i.name not in weights]
+    inputs = [i.name for i in data_inputs(graph)]
     return onnx.utils.Extractor(proto).extract_model(inputs, names)
 
 
@@ -231,7 +233,7 @@ class OnnxModel:
         import onnxruntime as ort  # imported here: `dipd --help` should not pay for it
 
         self.path = path
-        self.nodes: tuple[int, int] | None = None  # (in the file, run) when cut
+        self.nodes: tuple[int, int] | None = None  # (in the file, after the cut) when cut
         self._load_args = (runtime, notice)
         self._pixels = pixels
         self._full = full or path  # the file with every output (an int8 file's fp32 source)
@@ -273,7 +275,10 @@ class OnnxModel:
         inp = self.session.get_inputs()[0]
         self.input_name = inp.name
         self.input_shape = tuple(d if isinstance(d, int) else 1 for d in inp.shape)
-        self.input_dtype = np.dtype(np.uint8 if inp.type == "tensor(uint8)" else np.float32)
+        if inp.type not in INPUT_TYPES:
+            raise ModelError(f"{path}: input {inp.name!r} of type {inp.type}, expected one of "
+                             f"{', '.join(INPUT_TYPES)}")
+        self.input_dtype = np.dtype(INPUT_TYPES[inp.type])
         self.outputs = [(o.name, tuple(o.shape)) for o in self.session.get_outputs()]
         cut = ""
         if self.nodes and self.nodes[1] < self.nodes[0]:
