@@ -50,6 +50,8 @@ def test_bundled_models_fold_the_conversion_into_their_first_conv(name, keep, pi
     # Folded: one Cast in front, no conversion nodes, the fp16 weights' two Casts gone.
     assert ops[:2] == ["Cast", "Pad"] and "Gather" not in ops[:4], ops[:6]
     assert len(ops) == len(float_model.graph.node) - 1
+    read = {name for n in edited.graph.node for name in n.input}
+    assert all(t.name in read for t in edited.graph.initializer)  # the old weights are gone
     assert edited.graph.input[0].type.tensor_type.elem_type == TensorProto.UINT8
     pixels_in = crop(edited.graph.input[0].type.tensor_type.shape.dim[1].dim_value)
     want = run(float_model, pixels.to_float(pixels_in))

@@ -182,7 +182,7 @@ def _fold_into_first_conv(graph: Any, image: str, floats: str, scaling: PixelSca
     w = _constant(graph, conv.input[1])
     has_bias = len(conv.input) > 2 and bool(conv.input[2])
     bias = _constant(graph, conv.input[2]) if has_bias else None
-    if w is None or w.ndim != 4 or w.shape[1] != 3 or _attr(conv, "group", 1) != 1:
+    if w is None or w.ndim != 4 or w.shape[1] != 3:  # 3 channels a group of 3: group 1
         return False
     if has_bias and bias is None:
         return False
