@@ -60,10 +60,10 @@ def test_bundled_models_fold_the_conversion_into_their_first_conv(name, keep, pi
         np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-4 * max(1.0, np.abs(w).max()))
 
 
-def tiny(first: str = "Pad", with_bias: bool = True, *, pad_value: float | None = None,
+def tiny(first: str | None = "Pad", with_bias: bool = True, *, pad_value: float | None = None,
          pad_mode: str = "constant", pads: tuple[int, ...] = (0, 1, 1, 0, 0, 1, 1, 0),
          conv: dict | None = None, also_read: str | None = None) -> onnx.ModelProto:
-    """image (1×6×6×3 float) → ``first`` → Transpose → Conv(3×3, SAME by the Pad) → out.
+    """image (1×6×6×3 float) → ``first`` (Pad, Mul or None) → Transpose → Conv(3×3) → out.
 
     ``also_read``: a tensor (``image``, ``p``, ``t``, ``w``) that an Identity also reads, as a
     second graph output; ``conv``: the Conv's own attributes (its padding, its group).
@@ -82,10 +82,12 @@ def tiny(first: str = "Pad", with_bias: bool = True, *, pad_value: float | None 
     if pad_value is not None:
         inits.append(numpy_helper.from_array(np.array(pad_value, np.float32), "v"))
         pad_in.append("v")
-    lead = (helper.make_node("Pad", pad_in, ["p"], mode=pad_mode) if first == "Pad"
-            else helper.make_node("Mul", ["image", "k"], ["p"]))
-    nodes = [lead, helper.make_node("Transpose", ["p"], ["t"], perm=[0, 3, 1, 2]),
+    nodes = [helper.make_node("Transpose", ["p" if first else "image"], ["t"], perm=[0, 3, 1, 2]),
              helper.make_node("Conv", conv_in, ["out"], kernel_shape=[3, 3], **conv)]
+    if first == "Pad":
+        nodes.insert(0, helper.make_node("Pad", pad_in, ["p"], mode=pad_mode))
+    elif first == "Mul":
+        nodes.insert(0, helper.make_node("Mul", ["image", "k"], ["p"]))
     outputs = [helper.make_tensor_value_info("out", TensorProto.FLOAT, [None] * 4)]
     if also_read:
         nodes.append(helper.make_node("Identity", [also_read], ["also"]))
@@ -127,7 +129,7 @@ OFFSET = PixelScaling(2 / 255, -1.0)
     ("a zero Pad value given", {"pad_value": 0.0}, True),
     ("a Pad value not zero", {"pad_value": 7.0}, False),
     ("a reflecting Pad", {"pad_mode": "reflect"}, False),
-    ("the Conv pads with zeros itself", {"first": "Mul", "conv": {"pads": [1, 1, 1, 1]}}, False),
+    ("the Conv pads with zeros itself", {"first": None, "conv": {"pads": [1, 1, 1, 1]}}, False),
     ("the Conv pads SAME itself", {"conv": {"auto_pad": "SAME_UPPER"}}, False),
     ("a depthwise first Conv", {"conv": {"group": 3}}, False),
     ("the image read twice", {"also_read": "image"}, False),
@@ -137,16 +139,7 @@ OFFSET = PixelScaling(2 / 255, -1.0)
 ])
 def test_each_graph_the_fold_cannot_take_gets_nodes_and_the_same_answer(case, options,
                                                                         folds) -> None:
-    options = dict(options)
-    first = options.pop("first", "Pad")
-    if first == "Mul":  # no Pad: a Transpose straight from the image, the Conv padding itself
-        model = tiny("Pad", **options)
-        nodes = model.graph.node
-        nodes[1].input[0] = "image"
-        del nodes[0]
-    else:
-        model = tiny(first, **options)
-    assert edited_equals_float(model, OFFSET) == folds, case
+    assert edited_equals_float(tiny(**options), OFFSET) == folds, case
 
 
 def test_a_pad_of_the_channels_is_not_a_zero_border() -> None:

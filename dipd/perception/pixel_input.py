@@ -244,9 +244,10 @@ def _convert_in_nodes(graph: Any, image: str, floats: str, scaling: PixelScaling
         numpy_helper.from_array(np.array(scaling.scale, np.float32), scale),
         numpy_helper.from_array(np.array(scaling.offset, np.float32), offset),
     ])
-    graph.node.insert(0, _node("Add", [scaled, offset], done))
-    graph.node.insert(0, _node("Mul", [rgb, scale], scaled))
-    graph.node.insert(0, _node("Gather", [floats, channels], rgb, axis=3))
+    for i, node in enumerate([_node("Gather", [floats, channels], rgb, axis=3),
+                              _node("Mul", [rgb, scale], scaled),
+                              _node("Add", [scaled, offset], done)]):
+        graph.node.insert(i, node)  # first, in this order (the Cast goes in front of them)
     for reader in readers:
         for i, name in enumerate(reader.input):
             if name == image:
