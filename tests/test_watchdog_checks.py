@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from dipd.config import WatchdogConfig
@@ -78,9 +78,12 @@ def test_a_lost_camera_is_a_wait_not_a_hang() -> None:
 
 
 @given(st.floats(0, 2), st.floats(0, 2))
+@example(0.0, 0.4)  # a beat 0.4 s old by the test's arithmetic, a hair older by the clock's
 def test_a_fault_never_pings(tick_age: float, beat_age: float) -> None:
     w = Watchdogs(CFG, 20.0, 0.5)
     r = dataclasses.replace(fine(10.0), stream_tick=10.0 - tick_age, capture_beat=10 - beat_age)
     v = w.check(r, 10.0)
     assert not (v.stream_fault and v.ping)
-    assert v.ping == (tick_age <= 0.25 and beat_age <= 0.4)
+    # The ages the watchdog sees are the clock's differences (10 − (10 − 0.4) is 0.4 + 4e-16).
+    seen_tick, seen_beat = 10.0 - r.stream_tick, 10.0 - r.capture_beat
+    assert v.ping == (seen_tick <= 0.25 and seen_beat <= 0.4)
